@@ -1,0 +1,27 @@
+//! Resolves the reference-fixture folder once, at build time, for the browser tests
+//! (which embed fixture files with `include_bytes!`, having no file system).
+//! `MF_REFERENCE_FIXTURES` overrides the default `../shared/fixtures/reference`.
+
+use std::path::PathBuf;
+
+fn main() {
+    println!("cargo:rerun-if-env-changed=MF_REFERENCE_FIXTURES");
+    println!("cargo:rerun-if-changed=build.rs");
+    let root = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").unwrap_or_default());
+    let dir = match std::env::var("MF_REFERENCE_FIXTURES") {
+        Ok(d) if !d.is_empty() => {
+            let p = PathBuf::from(d);
+            if p.is_absolute() { p } else { root.join(p) }
+        }
+        _ => root.join("../shared/fixtures/reference"),
+    };
+    let dir = dir.canonicalize().unwrap_or(dir);
+    if dir.is_dir() {
+        if let Ok(entries) = std::fs::read_dir(&dir) {
+            for e in entries.flatten() {
+                println!("cargo:rerun-if-changed={}", e.path().display());
+            }
+        }
+    }
+    println!("cargo:rustc-env=MF_FIXTURES_DIR={}", dir.display());
+}

@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Every test: native (cargo test, burn-ndarray and burn-flex) and in headless Chromium
+# (wasm-bindgen-test through wasm-pack). The reference fixtures come from
+# MF_REFERENCE_FIXTURES (default ../shared/fixtures/reference); a missing folder fails loudly.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+export PATH="$HOME/.cargo/bin:$PATH"
+# One persistent target dir outside the clone: burn takes ~30 min per target to build from scratch.
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/maskedfusion/target}"
+export MF_REFERENCE_FIXTURES="$(realpath "${MF_REFERENCE_FIXTURES:-../shared/fixtures/reference}")"
+if [ ! -d "$MF_REFERENCE_FIXTURES" ]; then
+  echo "reference fixtures not found at $MF_REFERENCE_FIXTURES (set MF_REFERENCE_FIXTURES)" >&2
+  exit 1
+fi
+
+echo "== native tests"
+cargo test --release --all-targets
+
+echo "== browser tests (headless Chromium, wasm32)"
+export WASM_BINDGEN_TEST_TIMEOUT=600 WASM_BINDGEN_TEST_DRIVER_TIMEOUT=120
+export CHROMEDRIVER=/usr/bin/chromedriver
+wasm-pack test --headless --chrome --chromedriver /usr/bin/chromedriver --release -- --test web

@@ -1,0 +1,23 @@
+//! # maskedfusion
+//!
+//! MaskedFusion (Pereira & Alexandre, ICMLA 2020) 6D object pose estimation from RGB-D frames:
+//! segmentation (SegNet) → per-object masks (3×3 median, 5×5 dilation) → masked crops and point
+//! clouds → PoseNet (PointNet + PSPNet colour + mask features) → optional DenseFusion refiner.
+//!
+//! One crate, three builds: wasm (the browser SDK), native library, native CLI. Conventions
+//! (units, frames, quaternion order) are those of the design document and are stated on the
+//! types that carry them: metres, OpenCV camera frame, `x_cam = R·x_model + t`, quaternions (w, x, y, z).
+
+pub mod camera;
+pub mod error;
+pub mod frame;
+pub mod mesh;
+pub mod metrics;
+pub mod pose;
+pub mod preprocess;
+pub mod tensorfile;
+
+pub use camera::Intrinsics;
+pub use error::{Error, Result};
+pub use frame::RgbdFrame;
+pub use pose::Pose;

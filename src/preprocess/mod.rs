@@ -1,0 +1,13 @@
+//! Pre-processing between segmentation and PoseNet, in plain Rust: mask clean-up (the paper's
+//! 3×3 median + 5×5 dilation), the reference box helpers, the masked crop, `choose` sampling and
+//! back-projection to point clouds.
+
+pub mod bbox;
+pub mod cloud;
+pub mod crop;
+pub mod mask;
+
+pub use bbox::{BBox, linemod_bbox, linemod_mask_to_bbox, ycb_bbox};
+pub use cloud::{DepthConvention, backproject};
+pub use crop::{ObjectCrop, choose_pixels, crop_object};
+pub use mask::{Mask, dilate_2x1_callss, dilate_5x5, median_3x3, postprocess};
