@@ -143,9 +143,9 @@ fn decode_image(bytes: &[u8]) -> Result<image::DynamicImage> {
 /// A validated RGB-D frame: RGB and depth of the same size, registered to one camera.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RgbdFrame {
-    pub rgb: RgbImage,
-    pub depth: DepthImage,
-    pub intrinsics: Intrinsics,
+    rgb: RgbImage,
+    depth: DepthImage,
+    intrinsics: Intrinsics,
 }
 
 impl RgbdFrame {
@@ -169,6 +169,18 @@ impl RgbdFrame {
 
     pub fn width(&self) -> u32 {
         self.rgb.width
+    }
+
+    pub fn rgb(&self) -> &RgbImage {
+        &self.rgb
+    }
+
+    pub fn depth(&self) -> &DepthImage {
+        &self.depth
+    }
+
+    pub fn intrinsics(&self) -> &Intrinsics {
+        &self.intrinsics
     }
 
     pub fn height(&self) -> u32 {

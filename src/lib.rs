@@ -9,6 +9,8 @@
 //! types that carry them: metres, OpenCV camera frame, `x_cam = R·x_model + t`, quaternions (w, x, y, z).
 
 pub mod camera;
+#[cfg(all(feature = "native", not(target_arch = "wasm32")))]
+pub mod cli;
 pub mod error;
 pub mod frame;
 pub mod mesh;

@@ -99,7 +99,8 @@ impl Pose {
     }
 
     /// From a row-major rotation and a translation; the rotation must be orthonormal with
-    /// determinant +1 (to 1e-4).
+    /// determinant +1 to 1e-2: annotated rotations are not exactly orthonormal (LM-O's deviate by up to 2e-3).
+    /// The matrix is kept as given, as the reference metrics use it.
     pub fn from_rotation(rotation: [[f64; 3]; 3], translation: [f64; 3]) -> Result<Self> {
         let pose = Self { rotation, translation };
         if rotation.iter().flatten().chain(translation.iter()).any(|v| !v.is_finite()) {
@@ -107,7 +108,7 @@ impl Pose {
         }
         let r = pose.mat3();
         let err = (r * r.transpose() - DMat3::IDENTITY).to_cols_array().iter().fold(0.0f64, |a, v| a.max(v.abs()));
-        if err > 1e-4 || (r.determinant() - 1.0).abs() > 1e-4 {
+        if err > 1e-2 || (r.determinant() - 1.0).abs() > 1e-2 {
             return Err(Error::InvalidPose(format!("not a rotation matrix (orthogonality error {err:.2e})")));
         }
         Ok(pose)

@@ -78,11 +78,11 @@ fn snap_and_shift(rmin: i64, rmax: i64, cmin: i64, cmax: i64, height: i64, width
 
 /// YCB `get_bbox(label)`: the box of all nonzero pixels of `mask`, snapped. Errors on an empty mask.
 pub fn ycb_bbox(mask: &Mask) -> Result<BBox> {
-    let (w, h) = (mask.width, mask.height);
+    let (w, h) = (mask.width(), mask.height());
     let (mut rmin, mut rmax, mut cmin, mut cmax) = (usize::MAX, 0, usize::MAX, 0);
     for r in 0..h {
         for c in 0..w {
-            if mask.data[r * w + c] != 0 {
+            if mask.data()[r * w + c] != 0 {
                 rmin = rmin.min(r);
                 rmax = rmax.max(r);
                 cmin = cmin.min(c);
@@ -128,8 +128,8 @@ pub fn linemod_bbox(rect: [i64; 4], height: usize, width: usize) -> BBox {
 /// areas the component found last wins. A hole's rectangle never exceeds its component's.
 /// Returns `[0, 0, 0, 0]` when no contour exists, as the reference does.
 pub fn linemod_mask_to_bbox(mask: &Mask) -> [i64; 4] {
-    let (w, h) = (mask.width, mask.height);
-    let inside = |r: usize, c: usize| r < h && c < w && mask.data[r * w + c] != 0;
+    let (w, h) = (mask.width(), mask.height());
+    let inside = |r: usize, c: usize| r < h && c < w && mask.data()[r * w + c] != 0;
     let mut label = vec![false; w * h];
     let mut best: Option<(i64, [i64; 4])> = None;
     let mut stack = Vec::new();
@@ -169,4 +169,46 @@ pub fn linemod_mask_to_bbox(mask: &Mask) -> [i64; 4] {
         }
     }
     best.map(|(_, r)| r).unwrap_or([0; 4])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mask_with(h: usize, w: usize, rects: &[(usize, usize, usize, usize)]) -> Mask {
+        let mut d = vec![0u8; h * w];
+        for &(r0, r1, c0, c1) in rects {
+            for r in r0..r1 {
+                for c in c0..c1 {
+                    d[r * w + c] = 255;
+                }
+            }
+        }
+        Mask::new(w, h, d).unwrap()
+    }
+
+    /// Equal areas: OpenCV 5.1 lists these three 5×5 squares as (40,30), (2,20), (5,5), i.e. in
+    /// reverse raster order, so the strict `>` of the reference keeps the bottom-most one.
+    #[test]
+    fn ties_go_to_the_last_component_found() {
+        let m = mask_with(50, 60, &[(5, 10, 5, 10), (30, 35, 40, 45), (20, 25, 2, 7)]);
+        assert_eq!(linemod_mask_to_bbox(&m), [40, 30, 5, 5]);
+        // Diagonal neighbours join (8-connectivity); border pixels count.
+        let m = mask_with(10, 10, &[(0, 2, 0, 2), (2, 3, 2, 3)]);
+        assert_eq!(linemod_mask_to_bbox(&m), [0, 0, 3, 3]);
+        assert_eq!(linemod_mask_to_bbox(&mask_with(4, 4, &[])), [0; 4]);
+    }
+
+    #[test]
+    fn snapping_and_clamping() {
+        // 50 rows snap to 80. The columns 600..650 are first clamped to 600..639 (the
+        // reference's quirk), so the width is 39 and snaps to 40.
+        let b = linemod_bbox([600, 100, 50, 50], 480, 640);
+        assert_eq!((b.height(), b.width()), (80, 40));
+        assert!(b.cmax <= 640 && b.cmin >= 0);
+        assert_eq!(snap(40), 40);
+        assert_eq!(snap(41), 80);
+        assert_eq!(snap(0), 40);
+        assert!(ycb_bbox(&mask_with(4, 4, &[])).is_err());
+    }
 }

@@ -35,10 +35,10 @@ impl ObjectCrop {
 /// Cuts `bbox` out of `frame`, keeping only pixels inside `mask` (same size as the frame).
 pub fn crop_object(frame: &RgbdFrame, mask: &Mask, bbox: BBox) -> Result<ObjectCrop> {
     let (w, h) = (frame.width() as usize, frame.height() as usize);
-    if mask.width != w || mask.height != h {
+    if mask.width() != w || mask.height() != h {
         return Err(Error::SizeMismatch(format!(
             "mask is {}×{} but the frame is {w}×{h}",
-            mask.width, mask.height
+            mask.width(), mask.height()
         )));
     }
     if !bbox.fits(h, w) {
@@ -53,11 +53,11 @@ pub fn crop_object(frame: &RgbdFrame, mask: &Mask, bbox: BBox) -> Result<ObjectC
         for c in 0..cw {
             let fc = bbox.cmin as usize + c;
             let fi = fr * w + fc;
-            if mask.data[fi] != 0 {
+            if mask.data()[fi] != 0 {
                 let ci = r * cw + c;
                 mask_crop[ci] = 255;
-                rgb[ci * 3..ci * 3 + 3].copy_from_slice(&frame.rgb.data[fi * 3..fi * 3 + 3]);
-                depth[ci] = frame.depth.data[fi];
+                rgb[ci * 3..ci * 3 + 3].copy_from_slice(&frame.rgb().data[fi * 3..fi * 3 + 3]);
+                depth[ci] = frame.depth().data[fi];
             }
         }
     }

@@ -7,9 +7,9 @@ use crate::error::{Error, Result};
 /// A single-channel 8-bit mask, row-major H×W. Nonzero = inside (the reference uses 255).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Mask {
-    pub width: usize,
-    pub height: usize,
-    pub data: Vec<u8>,
+    width: usize,
+    height: usize,
+    data: Vec<u8>,
 }
 
 impl Mask {
@@ -33,14 +33,27 @@ impl Mask {
         Self::new(width, height, data)
     }
 
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Row-major values (nonzero = inside).
+    pub fn data(&self) -> &[u8] {
+        &self.data
+    }
+
     /// Number of nonzero pixels.
     pub fn count(&self) -> usize {
         self.data.iter().filter(|&&v| v != 0).count()
     }
 
-    /// True when the pixel at (row, col) is inside.
+    /// True when the pixel at (row, col) is inside; false outside the image.
     pub fn get(&self, row: usize, col: usize) -> bool {
-        self.data[row * self.width + col] != 0
+        row < self.height && col < self.width && self.data[row * self.width + col] != 0
     }
 }
 

@@ -30,13 +30,13 @@ pub fn check_mask_ops(bytes: &[u8]) {
     for i in 0..n {
         let m = Mask::new(w, h, masks.data[i * px..(i + 1) * px].to_vec()).unwrap();
         let med = preprocess::median_3x3(&m);
-        let diff = med.data.iter().zip(&median.data[i * px..(i + 1) * px]).filter(|(a, b)| a != b).count();
+        let diff = med.data().iter().zip(&median.data[i * px..(i + 1) * px]).filter(|(a, b)| a != b).count();
         assert_eq!(diff, 0, "median of mask {i}: {diff} pixels differ");
         let dil = preprocess::dilate_5x5(&med);
-        let diff = dil.data.iter().zip(&dilated.data[i * px..(i + 1) * px]).filter(|(a, b)| a != b).count();
+        let diff = dil.data().iter().zip(&dilated.data[i * px..(i + 1) * px]).filter(|(a, b)| a != b).count();
         assert_eq!(diff, 0, "5×5 dilation of mask {i}: {diff} pixels differ");
         let cs = preprocess::dilate_2x1_callss(&med);
-        let diff = cs.data.iter().zip(&callss.data[i * px..(i + 1) * px]).filter(|(a, b)| a != b).count();
+        let diff = cs.data().iter().zip(&callss.data[i * px..(i + 1) * px]).filter(|(a, b)| a != b).count();
         assert_eq!(diff, 0, "callSS dilation of mask {i}: {diff} pixels differ");
         assert_eq!(preprocess::postprocess(&m), dil);
 

@@ -1,0 +1,192 @@
+//! The native command line (`maskedfusion`); the binary in `src/bin` only calls [`main`].
+//!
+//! - `preprocess`: the pipeline's pre-processing on one RGB-D frame with a label image (masks →
+//!   3×3 median + 5×5 dilation → reference box → masked crop → `choose` → point cloud), printed as
+//!   JSON; with ground-truth poses and model points it also measures how far each cloud lies from
+//!   the posed model surface (a check of units, frames and back-projection).
+//! - `sample`: `preprocess` on the bundled sample frame (`samples/lmo-000003`).
+
+use clap::{Parser, Subcommand};
+use crate::camera::parse_intrinsics_json;
+use crate::frame::{DepthImage, RgbImage, RgbdFrame};
+use crate::metrics;
+use crate::pose::Pose;
+use crate::preprocess::{self, DepthConvention, Mask, crop::SplitMix64};
+use crate::error::{Error, Result};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+
+#[derive(Parser)]
+#[command(name = "maskedfusion", version, about = "MaskedFusion 6D pose estimation from RGB-D frames")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(clap::Args)]
+struct FrameArgs {
+    /// 8-bit RGB(A) PNG or JPEG.
+    #[arg(long)]
+    rgb: PathBuf,
+    /// 16-bit depth PNG.
+    #[arg(long)]
+    depth: PathBuf,
+    /// Intrinsics JSON: {fx, fy, cx, cy}, {K: [9]}, {cam_K: [9]} or a BOP scene_camera.json.
+    #[arg(long)]
+    intrinsics: PathBuf,
+    /// Metres per depth unit (default: the BOP `depth_scale` of the intrinsics file ÷ 1000, else 0.001).
+    #[arg(long)]
+    depth_scale: Option<f32>,
+    /// Label image (8-bit, pixel value = object id, 0 = background).
+    #[arg(long)]
+    labels: PathBuf,
+    /// Points per object cloud.
+    #[arg(long, default_value_t = 500)]
+    points: usize,
+    /// Objects with fewer mask pixels are dropped.
+    #[arg(long, default_value_t = 100)]
+    min_pixels: usize,
+    /// Seed of the `choose` sampling.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// BOP-style ground truth for this frame: a list of {obj_id, cam_R_m2c, cam_t_m2c (mm)}.
+    #[arg(long)]
+    gt: Option<PathBuf>,
+    /// Model points JSON ({id: {name, diameter_m, symmetric, points: [[x, y, z] m]}}).
+    #[arg(long)]
+    model_points: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Pre-process one frame and print per-object crops and clouds as JSON.
+    Preprocess(FrameArgs),
+    /// Pre-process the bundled sample frame (with its ground truth).
+    Sample,
+}
+
+fn read(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path).map_err(|e| Error::Io(format!("{}: {e}", path.display())))
+}
+
+fn read_text(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|e| Error::Io(format!("{}: {e}", path.display())))
+}
+
+fn preprocess_frame(args: &FrameArgs) -> Result<serde_json::Value> {
+    let (intrinsics, bop_scale) = parse_intrinsics_json(&read_text(&args.intrinsics)?, None)?;
+    let scale = args.depth_scale.unwrap_or(bop_scale.map(|s| s as f32 / 1000.0).unwrap_or(0.001));
+    let rgb = RgbImage::decode(&read(&args.rgb)?)?;
+    let depth = DepthImage::decode_png(&read(&args.depth)?, scale)?;
+    let frame = RgbdFrame::new(rgb, depth, intrinsics)?;
+    let labels = image::load_from_memory(&read(&args.labels)?)
+        .map_err(|e| Error::InvalidImage(format!("labels: {e}")))?
+        .to_luma8();
+    let (w, h) = (frame.width() as usize, frame.height() as usize);
+    if labels.width() as usize != w || labels.height() as usize != h {
+        return Err(Error::SizeMismatch(format!("labels are {}×{}, frame is {w}×{h}", labels.width(), labels.height())));
+    }
+    let labels = labels.into_raw();
+    let gt: Option<Vec<serde_json::Value>> = match &args.gt {
+        Some(p) => Some(serde_json::from_str(&read_text(p)?).map_err(|e| Error::InvalidArgument(format!("gt: {e}")))?),
+        None => None,
+    };
+    let models: Option<serde_json::Value> = match &args.model_points {
+        Some(p) => Some(serde_json::from_str(&read_text(p)?).map_err(|e| Error::InvalidArgument(format!("model points: {e}")))?),
+        None => None,
+    };
+    let mut ids: Vec<u8> = labels.iter().copied().filter(|&l| l != 0).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    let mut rng = SplitMix64::new(args.seed);
+    let mut objects = Vec::new();
+    for id in ids {
+        let raw = Mask::from_labels(w, h, &labels, id)?;
+        if raw.count() < args.min_pixels {
+            continue;
+        }
+        let mask = preprocess::postprocess(&raw);
+        let bbox = preprocess::linemod_bbox(preprocess::linemod_mask_to_bbox(&mask), h, w);
+        let crop = preprocess::crop_object(&frame, &mask, bbox)?;
+        let valid = crop.valid_pixels();
+        let choose = preprocess::choose_pixels(&valid, args.points, &mut rng)?;
+        let crop_box = preprocess::BBox { rmin: 0, rmax: bbox.height(), cmin: 0, cmax: bbox.width() };
+        // Back-project within the crop: shift the principal point into crop coordinates.
+        let k = frame.intrinsics();
+        let kc = crate::Intrinsics::new(k.fx, k.fy, k.cx - bbox.cmin as f64, k.cy - bbox.rmin as f64)?;
+        let cloud = preprocess::backproject(&crop.depth, crop.width(), &kc, &crop_box, &choose, DepthConvention::Metres)?;
+        let n = cloud.len() as f64;
+        let centroid: Vec<f64> = (0..3).map(|a| cloud.iter().map(|p| p[a] as f64).sum::<f64>() / n).collect();
+        let mut obj = json!({
+            "obj_id": id,
+            "mask_pixels": raw.count(),
+            "mask_pixels_postprocessed": mask.count(),
+            "box": bbox.to_array(),
+            "valid_pixels": valid.len(),
+            "points": cloud.len(),
+            "cloud_centroid_m": centroid,
+        });
+        let entry = gt.as_ref().and_then(|g| g.iter().find(|e| e["obj_id"].as_u64() == Some(id as u64)));
+        let model = models.as_ref().and_then(|m| m.get(id.to_string()));
+        if let (Some(entry), Some(model)) = (entry, model) {
+            let r: Vec<f64> = serde_json::from_value(entry["cam_R_m2c"].clone()).map_err(|e| Error::InvalidArgument(e.to_string()))?;
+            let t: Vec<f64> = serde_json::from_value(entry["cam_t_m2c"].clone()).map_err(|e| Error::InvalidArgument(e.to_string()))?;
+            if r.len() != 9 || t.len() != 3 {
+                return Err(Error::InvalidArgument("gt pose must have 9 + 3 numbers".into()));
+            }
+            let pose = Pose::from_rotation(
+                [[r[0], r[1], r[2]], [r[3], r[4], r[5]], [r[6], r[7], r[8]]],
+                [t[0] / 1000.0, t[1] / 1000.0, t[2] / 1000.0],
+            )?;
+            let pts: Vec<[f64; 3]> = serde_json::from_value(model["points"].clone()).map_err(|e| Error::InvalidArgument(e.to_string()))?;
+            let posed = metrics::transform_points(&pts, &pose);
+            let cloud64: Vec<[f64; 3]> = cloud.iter().map(|p| p.map(|v| v as f64)).collect();
+            let d = metrics::mean_nearest_distance(&cloud64, &posed)?;
+            // The same on the raw (undilated) mask: the dilation reaches into neighbours' depth,
+            // so only this one measures back-projection against the posed model.
+            let raw_crop = preprocess::crop_object(&frame, &raw, bbox)?;
+            let raw_choose = preprocess::choose_pixels(&raw_crop.valid_pixels(), args.points, &mut rng)?;
+            let raw_cloud = preprocess::backproject(&raw_crop.depth, raw_crop.width(), &kc, &crop_box, &raw_choose, DepthConvention::Metres)?;
+            let raw64: Vec<[f64; 3]> = raw_cloud.iter().map(|p| p.map(|v| v as f64)).collect();
+            let d_raw = metrics::mean_nearest_distance(&raw64, &posed)?;
+            obj["name"] = model["name"].clone();
+            obj["cloud_to_gt_model_mm"] = json!((d * 1e4).round() / 10.0);
+            obj["raw_mask_cloud_to_gt_model_mm"] = json!((d_raw * 1e4).round() / 10.0);
+        }
+        objects.push(obj);
+    }
+    Ok(json!({ "width": w, "height": h, "intrinsics": frame.intrinsics(), "objects": objects }))
+}
+
+fn run() -> Result<()> {
+    let cli = Cli::parse();
+    let out = match cli.command {
+        Command::Preprocess(args) => preprocess_frame(&args)?,
+        Command::Sample => {
+            let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples");
+            let dir = root.join("lmo-000003");
+            preprocess_frame(&FrameArgs {
+                rgb: dir.join("rgb.png"),
+                depth: dir.join("depth.png"),
+                intrinsics: dir.join("camera.json"),
+                depth_scale: None,
+                labels: dir.join("label.png"),
+                points: 500,
+                min_pixels: 100,
+                seed: 0,
+                gt: Some(dir.join("scene_gt.json")),
+                model_points: Some(root.join("lm_model_points.json")),
+            })?
+        }
+    };
+    println!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
+    Ok(())
+}
+
+/// Runs the CLI on the process arguments; exits with status 2 and a typed message on error.
+pub fn main() {
+    if let Err(e) = run() {
+        eprintln!("error [{}]: {e}", e.code());
+        std::process::exit(2);
+    }
+}
