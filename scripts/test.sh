@@ -17,6 +17,9 @@ fi
 echo "== native tests"
 cargo test --release --all-targets
 
+echo "== wasm32 library build (the browser SDK's binary)"
+cargo build --release --target wasm32-unknown-unknown --lib
+
 echo "== browser tests (headless Chromium, wasm32)"
 export WASM_BINDGEN_TEST_TIMEOUT=600 WASM_BINDGEN_TEST_DRIVER_TIMEOUT=120
 export CHROMEDRIVER=/usr/bin/chromedriver
