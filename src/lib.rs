@@ -8,16 +8,22 @@
 //! (units, frames, quaternion order) are those of the design document and are stated on the
 //! types that carry them: metres, OpenCV camera frame, `x_cam = R·x_model + t`, quaternions (w, x, y, z).
 
+pub mod bundle;
 pub mod camera;
 #[cfg(all(feature = "native", not(target_arch = "wasm32")))]
 pub mod cli;
+#[cfg(all(feature = "native", not(target_arch = "wasm32")))]
+pub mod data;
 pub mod error;
 pub mod frame;
 pub mod mesh;
 pub mod metrics;
+pub mod nn;
+pub mod pipeline;
 pub mod pose;
 pub mod preprocess;
 pub mod tensorfile;
+pub mod weights;
 
 pub use camera::Intrinsics;
 pub use error::{Error, Result};

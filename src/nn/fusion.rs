@@ -1,0 +1,107 @@
+//! DenseFusion's per-point fusion of geometry and colour embedding (`PoseNetFeat` and
+//! `PoseRefineNetFeat` of `lib/network.py`): 1×1 Conv1d layers with bias and ReLU.
+//!
+//! * `pointfeat_1 = [geo₁, emb₁]`, `pointfeat_2 = [geo₂, emb₂]` (in that order);
+//! * PoseNet: `conv5`/`conv6` run on `pointfeat_2`, are averaged over the points and repeated,
+//!   giving `[pointfeat_1, pointfeat_2, global]` per point (1408 channels in the reference);
+//! * refiner: `conv5`/`conv6` run on `[pointfeat_1, pointfeat_2]` and only the averaged global
+//!   vector is returned.
+//!
+//! The reference averages with `AvgPool1d(num_points)`; here the mean runs over the points
+//! actually given, which is the same for the trained point count.
+
+use super::ops::pointwise;
+use burn::nn::conv::{Conv1d, Conv1dConfig};
+use burn::prelude::*;
+use burn::tensor::activation::relu;
+
+/// Which input the global layers (`conv5`, `conv6`) see.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GlobalInput {
+    /// `pointfeat_2` only (PoseNet).
+    Second,
+    /// `[pointfeat_1, pointfeat_2]` (refiner).
+    Both,
+}
+
+/// The fusion layers (`feat.*` in both checkpoints).
+#[derive(Module, Debug)]
+pub struct PointFusion {
+    pub conv1: Conv1d,
+    pub conv2: Conv1d,
+    pub e_conv1: Conv1d,
+    pub e_conv2: Conv1d,
+    pub conv5: Conv1d,
+    pub conv6: Conv1d,
+}
+
+/// A 1×1 Conv1d with bias, the layer type of every point-wise MLP of the reference.
+pub(crate) fn conv1x1(input: usize, output: usize, device: &Device) -> Conv1d {
+    Conv1dConfig::new(input, output, 1).init(device)
+}
+
+/// Per-point feature maps of both fusion levels.
+struct Levels {
+    first: Tensor<3>,
+    second: Tensor<3>,
+}
+
+impl PointFusion {
+    /// `geometry`, `colour`, `global`: the widths of `(conv1, conv2)`, `(e_conv1, e_conv2)`,
+    /// `(conv5, conv6)`; `embedding` the colour embedding's width.
+    pub fn new(
+        embedding: usize,
+        geometry: [usize; 2],
+        colour: [usize; 2],
+        global: [usize; 2],
+        input: GlobalInput,
+        device: &Device,
+    ) -> Self {
+        let second = geometry[1] + colour[1];
+        let conv5_in = match input {
+            GlobalInput::Second => second,
+            GlobalInput::Both => geometry[0] + colour[0] + second,
+        };
+        Self {
+            conv1: conv1x1(3, geometry[0], device),
+            conv2: conv1x1(geometry[0], geometry[1], device),
+            e_conv1: conv1x1(embedding, colour[0], device),
+            e_conv2: conv1x1(colour[0], colour[1], device),
+            conv5: conv1x1(conv5_in, global[0], device),
+            conv6: conv1x1(global[0], global[1], device),
+        }
+    }
+
+    fn levels(&self, points: Tensor<3>, embedding: Tensor<3>) -> Levels {
+        let x = relu(pointwise(&self.conv1, points));
+        let e = relu(pointwise(&self.e_conv1, embedding));
+        let first = Tensor::cat(vec![x.clone(), e.clone()], 1);
+        let x = relu(pointwise(&self.conv2, x));
+        let e = relu(pointwise(&self.e_conv2, e));
+        let second = Tensor::cat(vec![x, e], 1);
+        Levels { first, second }
+    }
+
+    fn global(&self, x: Tensor<3>) -> Tensor<3> {
+        let x = relu(pointwise(&self.conv5, x));
+        let x = relu(pointwise(&self.conv6, x));
+        x.mean_dim(2)
+    }
+
+    /// PoseNet: `points [b, 3, n]`, `embedding [b, e, n]` → `[b, fused, n]`.
+    pub fn per_point(&self, points: Tensor<3>, embedding: Tensor<3>) -> Tensor<3> {
+        let [_, _, n] = points.dims();
+        let Levels { first, second } = self.levels(points, embedding);
+        let global = self.global(second.clone());
+        let [b, c, _] = global.dims();
+        Tensor::cat(vec![first, second, global.expand([b, c, n])], 1)
+    }
+
+    /// Refiner: `points [b, 3, n]`, `embedding [b, e, n]` → the averaged global vector `[b, global]`.
+    pub fn pooled(&self, points: Tensor<3>, embedding: Tensor<3>) -> Tensor<2> {
+        let Levels { first, second } = self.levels(points, embedding);
+        let global = self.global(Tensor::cat(vec![first, second], 1));
+        let [b, c, _] = global.dims();
+        global.reshape([b, c])
+    }
+}

@@ -1,0 +1,31 @@
+//! The neural networks, as backend-agnostic burn modules (the backend is the `Device` the
+//! modules and tensors live on), sized by [`NetConfig`].
+//!
+//! | file | network |
+//! |---|---|
+//! | [`resnet`] | dilated ResNet-18 backbone (no BN, output stride 8) |
+//! | [`psp`] | PSPNet colour CNN → per-pixel log-probability embedding |
+//! | [`fusion`] | DenseFusion point/colour fusion (`feat.*`) |
+//! | [`posenet`] | DenseFusion / MaskedFusion PoseNet |
+//! | [`refiner`] | PoseRefineNet |
+//! | [`segnet`] | SegNet semantic segmentation |
+//! | [`estimate`] | the reference evaluation's estimate loop (PoseNet + k refiner iterations) |
+//! | [`reference`] | the reference quirks (pixel normalisation, mask planes, object-major heads) |
+//! | [`ops`] | resampling and pooling with exact PyTorch semantics |
+
+pub mod config;
+pub mod estimate;
+pub mod fusion;
+pub mod ops;
+pub mod posenet;
+pub mod psp;
+pub mod reference;
+pub mod refiner;
+pub mod resnet;
+pub mod segnet;
+
+pub use config::{CnnConfig, MaskEncoder, NetConfig, PoseNetConfig, RefinerConfig, SegNetConfig};
+pub use estimate::{Estimate, EstimateInput, QuatPose, RefineStep, Refinement, estimate, estimate_async, image_tensor};
+pub use posenet::{PoseNet, PoseNetOutput};
+pub use refiner::{PoseRefineNet, RefinerOutput};
+pub use segnet::SegNet;

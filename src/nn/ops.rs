@@ -1,0 +1,168 @@
+//! Tensor operations whose exact PyTorch semantics the reference checkpoints depend on,
+//! written once here so every backend (ndarray, flex, WebGPU) computes the same thing.
+//!
+//! Resampling (bilinear resize, adaptive average pooling) is expressed as two small
+//! interpolation matrices applied with `matmul` (`Rows · X · Colsᵀ`): the weights are
+//! computed on the host with PyTorch's formulas, so no backend kernel's edge conventions leak in.
+
+use burn::nn::conv::Conv1d;
+use burn::prelude::*;
+use burn::tensor::ops::MaxPoolOptions;
+
+/// PyTorch's `F.interpolate(mode="bilinear")` source-index rule for one axis, as an
+/// `[out, in]` matrix whose row `o` holds the two interpolation weights of output `o`.
+///
+/// `align_corners = true`: `src = o·(in−1)/(out−1)`. `false` (half-pixel):
+/// `src = (o+0.5)·in/out − 0.5`, clamped at 0. The upper neighbour is clamped to `in−1`.
+/// Arithmetic is f32, as PyTorch's CPU kernel does for f32 tensors.
+fn bilinear_matrix(input: usize, output: usize, align_corners: bool) -> Vec<f32> {
+    let mut m = vec![0.0f32; output * input];
+    let scale = if align_corners {
+        if output > 1 { (input as f32 - 1.0) / (output as f32 - 1.0) } else { 0.0 }
+    } else {
+        input as f32 / output as f32
+    };
+    for o in 0..output {
+        let src = if align_corners { scale * o as f32 } else { (scale * (o as f32 + 0.5) - 0.5).max(0.0) };
+        let i0 = (src as usize).min(input - 1);
+        let i1 = if i0 + 1 < input { i0 + 1 } else { i0 };
+        let l1 = src - i0 as f32;
+        let l0 = 1.0 - l1;
+        m[o * input + i0] += l0;
+        m[o * input + i1] += l1;
+    }
+    m
+}
+
+/// PyTorch's adaptive average pooling bins for one axis as an `[out, in]` matrix:
+/// bin `o` covers `[floor(o·in/out), ceil((o+1)·in/out))` (bins may overlap) with weight 1/len.
+fn adaptive_pool_matrix(input: usize, output: usize) -> Vec<f32> {
+    let mut m = vec![0.0f32; output * input];
+    for o in 0..output {
+        let start = (o * input) / output;
+        let end = ((o + 1) * input).div_ceil(output);
+        let w = 1.0 / (end - start) as f32;
+        for i in start..end {
+            m[o * input + i] = w;
+        }
+    }
+    m
+}
+
+/// Applies `rows: [oh, h]` and `cols: [ow, w]` to each `[h, w]` plane of `x: [b, c, h, w]`,
+/// as two large 2-D matmuls (one per axis) rather than many tiny batched ones.
+fn separable(x: Tensor<4>, rows: Vec<f32>, cols: Vec<f32>, out: [usize; 2]) -> Tensor<4> {
+    let [b, c, h, w] = x.dims();
+    let [oh, ow] = out;
+    let device = x.device();
+    let rows_t = Tensor::<2>::from_data(TensorData::new(rows, [oh, h]), &device).transpose();
+    let cols_t = Tensor::<2>::from_data(TensorData::new(cols, [ow, w]), &device).transpose();
+    let x = x.reshape([b * c * h, w]).matmul(cols_t); // [b·c·h, ow]
+    let x = x.reshape([b * c, h, ow]).swap_dims(1, 2).reshape([b * c * ow, h]);
+    let x = x.matmul(rows_t); // [b·c·ow, oh]
+    x.reshape([b * c, ow, oh]).swap_dims(1, 2).reshape([b, c, oh, ow])
+}
+
+/// Bilinear resize of `x: [b, c, h, w]` to `out`, with PyTorch's `align_corners` semantics.
+///
+/// The reference PSPNet uses `align_corners=False` for the pyramid (`F.upsample` without the
+/// flag, which means False since PyTorch 0.4.1) and `align_corners=True` in `PSPUpsample`.
+pub fn resize_bilinear(x: Tensor<4>, out: [usize; 2], align_corners: bool) -> Tensor<4> {
+    let [_, _, h, w] = x.dims();
+    if [h, w] == out {
+        // Both conventions are the identity at equal size.
+        return x;
+    }
+    let rows = bilinear_matrix(h, out[0], align_corners);
+    let cols = bilinear_matrix(w, out[1], align_corners);
+    separable(x, rows, cols, out)
+}
+
+/// `nn.AdaptiveAvgPool2d(out)` with PyTorch's (possibly overlapping) bins.
+pub fn adaptive_avg_pool(x: Tensor<4>, out: [usize; 2]) -> Tensor<4> {
+    let [_, _, h, w] = x.dims();
+    let rows = adaptive_pool_matrix(h, out[0]);
+    let cols = adaptive_pool_matrix(w, out[1]);
+    separable(x, rows, cols, out)
+}
+
+/// Numerically stable log-softmax over `dim`: `x − max − log Σ exp(x − max)`.
+pub fn log_softmax<const D: usize>(x: Tensor<D>, dim: usize) -> Tensor<D> {
+    let max = x.clone().max_dim(dim).detach();
+    let shifted = x - max;
+    let lse = shifted.clone().exp().sum_dim(dim).log();
+    shifted - lse
+}
+
+/// A kernel-size-1 `Conv1d` over `x: [b, in, n]` as one matmul (`W[out, in] · x + bias`).
+///
+/// The weights stay in the `Conv1d` module (PyTorch layout `[out, in, 1]`); only the forward
+/// is a matmul, which every backend runs far faster than a generic 1-D convolution.
+pub fn pointwise(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {
+    let weight = conv.weight.val();
+    let [out, input, _] = weight.dims();
+    let y = weight.reshape([1, out, input]).matmul(x);
+    match &conv.bias {
+        Some(bias) => y + bias.val().reshape([1, out, 1]),
+        None => y,
+    }
+}
+
+/// Nearest ×2 upsampling by repetition (each value fills its 2×2 block).
+fn repeat2x2<K: burn::tensor::kind::Basic>(x: Tensor<4, K>) -> Tensor<4, K> {
+    let [b, c, h, w] = x.dims();
+    x.reshape([b, c, h, 1, w, 1]).expand([b, c, h, 2, w, 2]).reshape([b, c, 2 * h, 2 * w])
+}
+
+/// `F.max_pool2d(x, 2, 2, return_indices=True)`: values and flat `r·W + c` indices into each
+/// input plane. Ties keep the first maximum in row-major order, as PyTorch does.
+pub fn max_pool2x2_with_indices(x: Tensor<4>) -> (Tensor<4>, Tensor<4, Int>) {
+    burn::tensor::module::max_pool2d_with_indices(x, MaxPoolOptions::new([2, 2]).with_stride([2, 2]))
+}
+
+/// `F.max_unpool2d(values, indices, 2, 2)`: each value goes back to the position its index names
+/// inside its own 2×2 window, zeros elsewhere.
+///
+/// With 2×2 windows and stride 2 the windows do not overlap, so this is a comparison of the
+/// repeated index with each position's own flat index; no scatter is needed.
+pub fn max_unpool2x2(values: Tensor<4>, indices: Tensor<4, Int>) -> Tensor<4> {
+    let [b, c, h, w] = values.dims();
+    let device = values.device();
+    let (oh, ow) = (2 * h, 2 * w);
+    let positions = Tensor::<1, Int>::arange(0..(oh * ow) as i64, &device)
+        .reshape([1, 1, oh, ow])
+        .expand([b, c, oh, ow]);
+    let hit = repeat2x2(indices).equal(positions);
+    let values = repeat2x2(values);
+    values.clone().zeros_like().mask_where(hit, values)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn adaptive_bins_follow_pytorch() {
+        // in = 5, out = 3: bins [0,2), [1,4), [3,5) overlap.
+        let m = adaptive_pool_matrix(5, 3);
+        assert_eq!(&m[0..5], &[0.5, 0.5, 0.0, 0.0, 0.0]);
+        let third = 1.0 / 3.0;
+        assert_eq!(&m[5..10], &[0.0, third, third, third, 0.0]);
+        assert_eq!(&m[10..15], &[0.0, 0.0, 0.0, 0.5, 0.5]);
+    }
+
+    #[test]
+    fn bilinear_rows_sum_to_one() {
+        for (i, o, a) in [(1, 5, false), (2, 15, false), (6, 20, false), (15, 30, true), (1, 2, true)] {
+            let m = bilinear_matrix(i, o, a);
+            for r in 0..o {
+                let s: f32 = m[r * i..(r + 1) * i].iter().sum();
+                assert!((s - 1.0).abs() < 1e-6, "{i}->{o} row {r} sums to {s}");
+            }
+        }
+        // align_corners=True maps the corners exactly.
+        let m = bilinear_matrix(3, 5, true);
+        assert_eq!(&m[0..3], &[1.0, 0.0, 0.0]);
+        assert_eq!(&m[12..15], &[0.0, 0.0, 1.0]);
+    }
+}

@@ -1,0 +1,386 @@
+//! The MaskedFusion pipeline, one frame at a time:
+//! SegNet → per-class masks (small ones dropped) → 3×3 median + 5×5 dilation → reference box →
+//! masked crop → `choose` + point cloud → PoseNet → refiner (k iterations, 0 = off) → [`ObjectPose`].
+//!
+//! Segmentation is a stage behind the [`Segmenter`] trait: [`SegNetSegmenter`] runs the bundle's
+//! SegNet, [`ProvidedMasks`] takes the caller's own masks (from any instance segmenter).
+//!
+//! **Several instances of one class.** SegNet labels classes, not instances, so with SegNet every
+//! class yields at most one object (all its pixels, as the reference LineMOD and YCB evaluations
+//! assume). Caller-supplied masks are instances: each mask gives one object, and several masks may
+//! share a class.
+//!
+//! Every entry point is `async` because WebGPU reads tensors back asynchronously; natively,
+//! [`Estimator::estimate_poses_blocking`] drives the same code to completion.
+
+use crate::bundle::{Bundle, ClassInfo, POSENET, REFINER, SEGNET};
+use crate::error::{Error, Result};
+use crate::frame::RgbdFrame;
+use crate::nn::estimate::{EstimateInput, Refinement, estimate_async, image_tensor};
+use crate::nn::posenet::CNN_STRIDE;
+use crate::nn::reference::{mask_planes, normalize_rgb};
+use crate::nn::{MaskEncoder, NetConfig, PoseNet, PoseRefineNet, SegNet};
+use crate::pose::{Pose, quaternion_matrix};
+use crate::preprocess::crop::SplitMix64;
+use crate::preprocess::{self, BBox, DepthConvention, Mask};
+use crate::weights;
+use burn::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::future::Future;
+
+/// SegNet needs input sides divisible by 2⁵ (five 2×2 pools).
+const SEGNET_STRIDE: usize = 32;
+
+/// Milliseconds since an arbitrary origin (monotonic natively; `performance.now()` in browsers).
+pub fn now_ms() -> f64 {
+    #[cfg(target_arch = "wasm32")]
+    {
+        let perf = js_sys::Reflect::get(&js_sys::global(), &"performance".into()).ok();
+        let now = perf.as_ref().and_then(|p| js_sys::Reflect::get(p, &"now".into()).ok());
+        match (perf, now.and_then(|f| f.dyn_into::<js_sys::Function>().ok())) {
+            (Some(p), Some(f)) => f.call0(&p).ok().and_then(|v| v.as_f64()).unwrap_or_else(js_sys::Date::now),
+            _ => js_sys::Date::now(),
+        }
+    }
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        use std::sync::OnceLock;
+        use std::time::Instant;
+        static START: OnceLock<Instant> = OnceLock::new();
+        START.get_or_init(Instant::now).elapsed().as_secs_f64() * 1000.0
+    }
+}
+#[cfg(target_arch = "wasm32")]
+use wasm_bindgen::JsCast;
+
+/// One object's mask, full frame size. `class` indexes the bundle's class table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObjectMask {
+    pub class: usize,
+    pub mask: Mask,
+}
+
+/// Produces the object masks of a frame.
+pub trait Segmenter {
+    fn segment<'a>(&'a self, frame: &'a RgbdFrame) -> impl Future<Output = Result<Vec<ObjectMask>>> + 'a;
+}
+
+/// Masks supplied by the caller (skips segmentation).
+#[derive(Debug, Clone)]
+pub struct ProvidedMasks(pub Vec<ObjectMask>);
+
+impl Segmenter for ProvidedMasks {
+    async fn segment<'a>(&'a self, _frame: &'a RgbdFrame) -> Result<Vec<ObjectMask>> {
+        Ok(self.0.clone())
+    }
+}
+
+/// Per-call options.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, rename_all = "camelCase")]
+pub struct EstimateOptions {
+    /// Refiner iterations (0 = off). The released evaluation uses 2 (LineMOD) or 2 (YCB).
+    pub refine_iterations: usize,
+    /// Only these object ids (`None` = every class).
+    pub classes: Option<Vec<u32>>,
+    /// Masks with fewer pixels (before post-processing) are dropped.
+    pub min_pixels: usize,
+    /// Seed of the `choose` sampling (results are deterministic for a given seed).
+    pub seed: u64,
+}
+
+impl Default for EstimateOptions {
+    fn default() -> Self {
+        Self { refine_iterations: 2, classes: None, min_pixels: 100, seed: 0 }
+    }
+}
+
+impl EstimateOptions {
+    /// Range checks, so that bad options fail before any work.
+    pub fn validate(&self) -> Result<()> {
+        if self.refine_iterations > 32 {
+            return Err(Error::InvalidArgument(format!("refineIterations must be 0..=32, got {}", self.refine_iterations)));
+        }
+        if self.min_pixels == 0 {
+            return Err(Error::InvalidArgument("minPixels must be ≥ 1".into()));
+        }
+        Ok(())
+    }
+}
+
+/// Per-object stage times, milliseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "camelCase")]
+pub struct ObjectTimings {
+    /// Mask post-processing, box, crop, `choose`, back-projection, tensor upload.
+    pub preprocess_ms: f64,
+    /// PoseNet and the refiner iterations, including read-backs.
+    pub pose_ms: f64,
+}
+
+/// One detected object and its pose in the camera frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "camelCase")]
+pub struct ObjectPose {
+    /// Index into the bundle's class table.
+    pub class_index: usize,
+    /// Dataset object id.
+    pub obj_id: u32,
+    pub label: String,
+    /// `x_cam = R·x_model + t`, metres.
+    pub pose: Pose,
+    /// (w, x, y, z), w ≥ 0.
+    pub quaternion: [f64; 4],
+    /// PoseNet confidence of the winning point (0..1).
+    pub confidence: f32,
+    /// The crop box (rmin, rmax, cmin, cmax).
+    pub bbox: BBox,
+    /// Mask pixels before post-processing.
+    pub mask_pixels: usize,
+    pub timings: ObjectTimings,
+}
+
+/// The result of one frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "camelCase")]
+pub struct FrameResult {
+    pub objects: Vec<ObjectPose>,
+    pub segmentation_ms: f64,
+    pub total_ms: f64,
+}
+
+/// The networks of a bundle on one device.
+pub struct Estimator {
+    device: Device,
+    config: NetConfig,
+    classes: Vec<ClassInfo>,
+    num_points: usize,
+    segnet: Option<SegNet>,
+    posenet: PoseNet,
+    refiner: Option<PoseRefineNet>,
+}
+
+impl Estimator {
+    /// Builds the networks of `bundle` on `device` (weights loaded before first use).
+    pub fn from_bundle(bundle: &Bundle, device: Device) -> Result<Self> {
+        let h = &bundle.header;
+        let config = h.config.clone();
+        let posenet_bytes = bundle.section(POSENET).ok_or_else(|| Error::InvalidWeights("bundle has no PoseNet".into()))?;
+        let posenet = weights::load_bytes(PoseNet::new(&config.posenet, &device)?, posenet_bytes)?;
+        let refiner = match bundle.section(REFINER) {
+            Some(b) => Some(weights::load_bytes(PoseRefineNet::new(&config.refiner, &device)?, b)?),
+            None => None,
+        };
+        let segnet = match bundle.section(SEGNET) {
+            Some(b) => Some(weights::load_bytes(SegNet::new(&config.segnet, &device)?, b)?),
+            None => None,
+        };
+        if h.num_points == 0 {
+            return Err(Error::InvalidWeights("bundle declares 0 points per cloud".into()));
+        }
+        Ok(Self { device, config, classes: h.classes.clone(), num_points: h.num_points, segnet, posenet, refiner })
+    }
+
+    /// Builds an estimator from networks already in memory (tests, training).
+    pub fn from_parts(
+        device: Device,
+        config: NetConfig,
+        classes: Vec<ClassInfo>,
+        num_points: usize,
+        segnet: Option<SegNet>,
+        posenet: PoseNet,
+        refiner: Option<PoseRefineNet>,
+    ) -> Result<Self> {
+        if classes.len() != posenet.num_objects || num_points == 0 {
+            return Err(Error::InvalidArgument("class table and PoseNet disagree, or no points".into()));
+        }
+        Ok(Self { device, config, classes, num_points, segnet, posenet, refiner })
+    }
+
+    pub fn classes(&self) -> &[ClassInfo] {
+        &self.classes
+    }
+
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    pub fn config(&self) -> &NetConfig {
+        &self.config
+    }
+
+    pub fn has_segnet(&self) -> bool {
+        self.segnet.is_some()
+    }
+
+    /// This estimator's SegNet as a [`Segmenter`].
+    pub fn segmenter(&self) -> Result<SegNetSegmenter<'_>> {
+        match &self.segnet {
+            Some(segnet) => Ok(SegNetSegmenter { estimator: self, segnet }),
+            None => Err(Error::InvalidArgument("this model has no SegNet: supply masks".into())),
+        }
+    }
+
+    /// Estimates the poses of every object `segmenter` finds in `frame`.
+    pub async fn estimate_poses<S: Segmenter>(&self, frame: &RgbdFrame, segmenter: &S, options: &EstimateOptions) -> Result<FrameResult> {
+        options.validate()?;
+        let start = now_ms();
+        let masks = segmenter.segment(frame).await?;
+        let segmentation_ms = now_ms() - start;
+        let mut objects = Vec::new();
+        for (i, m) in masks.into_iter().enumerate() {
+            let class = self.classes.get(m.class).ok_or_else(|| {
+                Error::InvalidMask(format!("mask {i} names class {} but the model has {}", m.class, self.classes.len()))
+            })?;
+            if let Some(only) = &options.classes {
+                if !only.contains(&class.obj_id) {
+                    continue;
+                }
+            }
+            if m.mask.count() < options.min_pixels {
+                continue;
+            }
+            let mut rng = SplitMix64::new(options.seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            match self.estimate_object(frame, &m, class, options, &mut rng).await {
+                Ok(obj) => objects.push(obj),
+                // A mask without any depth reading cannot be posed: skip it, as the reference does.
+                Err(Error::InvalidMask(_)) => continue,
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(FrameResult { objects, segmentation_ms, total_ms: now_ms() - start })
+    }
+
+    /// [`Self::estimate_poses`] run to completion on the current thread (native CPU backends).
+    #[cfg(not(target_arch = "wasm32"))]
+    pub fn estimate_poses_blocking<S: Segmenter>(&self, frame: &RgbdFrame, segmenter: &S, options: &EstimateOptions) -> Result<FrameResult> {
+        futures_lite::future::block_on(self.estimate_poses(frame, segmenter, options))
+    }
+
+    async fn estimate_object(
+        &self,
+        frame: &RgbdFrame,
+        m: &ObjectMask,
+        class: &ClassInfo,
+        options: &EstimateOptions,
+        rng: &mut SplitMix64,
+    ) -> Result<ObjectPose> {
+        let t0 = now_ms();
+        let (w, h) = (frame.width() as usize, frame.height() as usize);
+        if m.mask.width() != w || m.mask.height() != h {
+            return Err(Error::SizeMismatch(format!(
+                "mask is {}×{}, frame is {w}×{h}",
+                m.mask.width(),
+                m.mask.height()
+            )));
+        }
+        let mask = preprocess::postprocess(&m.mask);
+        let bbox = fit_box(preprocess::linemod_bbox(preprocess::linemod_mask_to_bbox(&mask), h, w), h, w)?;
+        let crop = preprocess::crop_object(frame, &mask, bbox)?;
+        let choose = preprocess::choose_pixels(&crop.valid_pixels(), self.num_points, rng)?;
+        let (ch, cw) = (crop.height(), crop.width());
+        let k = frame.intrinsics();
+        let crop_k = crate::Intrinsics::new(k.fx, k.fy, k.cx - bbox.cmin as f64, k.cy - bbox.rmin as f64)?;
+        let whole = BBox { rmin: 0, rmax: ch as i64, cmin: 0, cmax: cw as i64 };
+        let cloud = preprocess::backproject(&crop.depth, cw, &crop_k, &whole, &choose, DepthConvention::Metres)?;
+        let points: Vec<f32> = cloud.iter().flatten().copied().collect();
+        let choose: Vec<i64> = choose.iter().map(|&c| c as i64).collect();
+        let planes = normalize_rgb(&crop.rgb, ch * cw).ok_or_else(|| Error::SizeMismatch("crop buffer".into()))?;
+        let image = image_tensor(planes, 3, ch, cw, &self.device)?;
+        let mask_channels = match &self.config.posenet.mask {
+            MaskEncoder::None => None,
+            MaskEncoder::SharedCnn => Some(self.config.posenet.cnn.in_channels),
+            MaskEncoder::Separate(c) => Some(c.in_channels),
+        };
+        let mask_tensor = match mask_channels {
+            Some(c) => Some(image_tensor(mask_planes(&crop.mask, c), c, ch, cw, &self.device)?),
+            None => None,
+        };
+        let class_index = self.classes.iter().position(|c| std::ptr::eq(c, class)).unwrap_or(m.class);
+        let input = EstimateInput { image, mask: mask_tensor, points: &points, choose: &choose, obj: class_index };
+        let t1 = now_ms();
+        let refinement = match (&self.refiner, options.refine_iterations) {
+            (Some(refiner), k) if k > 0 => Some(Refinement { refiner, iterations: k }),
+            _ => None,
+        };
+        let est = estimate_async(&self.posenet, refinement, &input).await?;
+        let t2 = now_ms();
+        let q = est.pose();
+        let pose = Pose { rotation: quaternion_matrix(q.q), translation: q.t };
+        Ok(ObjectPose {
+            class_index,
+            obj_id: class.obj_id,
+            label: class.name.clone(),
+            quaternion: pose.quaternion(),
+            pose,
+            confidence: est.confidence,
+            bbox,
+            mask_pixels: m.mask.count(),
+            timings: ObjectTimings { preprocess_ms: t1 - t0, pose_ms: t2 - t1 },
+        })
+    }
+}
+
+/// Boxes from the reference helpers can exceed small images or end at a size PoseNet's stride
+/// does not divide (sizes above the border list); shrink them to a fitting multiple of 8.
+fn fit_box(b: BBox, h: usize, w: usize) -> Result<BBox> {
+    let fit = |min: i64, max: i64, n: usize| -> Option<(i64, i64)> {
+        let n = n as i64;
+        let (mut lo, mut hi) = (min.max(0), max.min(n));
+        let len = (hi - lo) / CNN_STRIDE as i64 * CNN_STRIDE as i64;
+        if len <= 0 {
+            return None;
+        }
+        let excess = (hi - lo) - len;
+        lo += excess / 2;
+        hi = lo + len;
+        Some((lo, hi))
+    };
+    match (fit(b.rmin, b.rmax, h), fit(b.cmin, b.cmax, w)) {
+        (Some((rmin, rmax)), Some((cmin, cmax))) => Ok(BBox { rmin, rmax, cmin, cmax }),
+        _ => Err(Error::InvalidMask(format!("object box {b:?} does not fit the {w}×{h} frame"))),
+    }
+}
+
+/// The bundle's SegNet as a segmentation stage: one class map per frame, one mask per class.
+pub struct SegNetSegmenter<'a> {
+    estimator: &'a Estimator,
+    segnet: &'a SegNet,
+}
+
+impl Segmenter for SegNetSegmenter<'_> {
+    async fn segment<'a>(&'a self, frame: &'a RgbdFrame) -> Result<Vec<ObjectMask>> {
+        let (w, h) = (frame.width() as usize, frame.height() as usize);
+        // Pad bottom/right with black to a multiple of 32; crop the labels back.
+        let (ph, pw) = (h.div_ceil(SEGNET_STRIDE) * SEGNET_STRIDE, w.div_ceil(SEGNET_STRIDE) * SEGNET_STRIDE);
+        let mut rgb = vec![0u8; ph * pw * 3];
+        for r in 0..h {
+            rgb[r * pw * 3..r * pw * 3 + w * 3].copy_from_slice(&frame.rgb().data[r * w * 3..(r + 1) * w * 3]);
+        }
+        let planes = normalize_rgb(&rgb, ph * pw).ok_or_else(|| Error::SizeMismatch("frame buffer".into()))?;
+        let x = image_tensor(planes, 3, ph, pw, &self.estimator.device)?;
+        let labels = SegNet::labels(self.segnet.forward(x)?);
+        let data = labels
+            .into_data_async()
+            .await
+            .map_err(|e| Error::Backend(format!("reading back SegNet labels: {e:?}")))?;
+        let labels: Vec<i64> = data.try_into_vec_as::<i64>().map_err(|e| Error::Backend(format!("SegNet labels: {e:?}")))?;
+        let mut masks = Vec::new();
+        for (class, info) in self.estimator.classes.iter().enumerate() {
+            let mut data = vec![0u8; w * h];
+            let mut any = false;
+            for r in 0..h {
+                for c in 0..w {
+                    if labels[r * pw + c] == info.label as i64 {
+                        data[r * w + c] = 255;
+                        any = true;
+                    }
+                }
+            }
+            if any {
+                masks.push(ObjectMask { class, mask: Mask::new(w, h, data)? });
+            }
+        }
+        Ok(masks)
+    }
+}

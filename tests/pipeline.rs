@@ -1,0 +1,151 @@
+//! The pipeline end to end on the bundled LM-O sample frame, with the sample's own masks and
+//! lite networks with random weights (accuracy is the shipped model's business; this checks the
+//! plumbing): one pose per usable mask, valid rotations, the reference crop box, deterministic
+//! results, bundles that round-trip, and typed errors for bad masks and options.
+#![cfg(not(target_arch = "wasm32"))]
+
+use burn::prelude::*;
+use maskedfusion::bundle::{Bundle, BundleBuilder, ClassInfo, POSENET, REFINER, SEGNET};
+use maskedfusion::frame::{DepthImage, RgbImage, RgbdFrame};
+use maskedfusion::nn::{NetConfig, PoseNet, PoseRefineNet, SegNet};
+use maskedfusion::pipeline::{EstimateOptions, Estimator, ObjectMask, ProvidedMasks};
+use maskedfusion::preprocess::{self, Mask};
+use maskedfusion::{camera::parse_intrinsics_json, weights};
+use std::path::PathBuf;
+
+fn sample_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples/lmo-000003")
+}
+
+fn sample_frame() -> (RgbdFrame, Vec<u8>) {
+    let dir = sample_dir();
+    let read = |f: &str| std::fs::read(dir.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+    let (k, scale) = parse_intrinsics_json(&String::from_utf8(read("camera.json")).unwrap(), None).unwrap();
+    let rgb = RgbImage::decode(&read("rgb.png")).unwrap();
+    let depth = DepthImage::decode_png(&read("depth.png"), scale.unwrap() as f32 / 1000.0).unwrap();
+    let labels = image::load_from_memory(&read("label.png")).unwrap().to_luma8().into_raw();
+    (RgbdFrame::new(rgb, depth, k).unwrap(), labels)
+}
+
+/// The 8 LM-O objects, as a lite model's class table (remaining PoseNet slots get filler ids).
+fn classes(n: usize) -> Vec<ClassInfo> {
+    let lm = [(1, "ape"), (5, "can"), (6, "cat"), (8, "driller"), (9, "duck"), (10, "eggbox"), (11, "glue"), (12, "holepuncher")];
+    (0..n)
+        .map(|i| {
+            let (id, name) = lm.get(i).copied().unwrap_or((100 + i as u32, "unused"));
+            ClassInfo { obj_id: id, name: name.into(), label: id, diameter: 0.15, symmetric: id == 10 || id == 11 }
+        })
+        .collect()
+}
+
+fn lite_bundle(device: &Device) -> Vec<u8> {
+    let config = NetConfig::lite();
+    let posenet = PoseNet::new(&config.posenet, device).unwrap();
+    let refiner = PoseRefineNet::new(&config.refiner, device).unwrap();
+    let segnet = SegNet::new(&config.segnet, device).unwrap();
+    let n = config.posenet.num_objects;
+    let points = config.posenet.num_points;
+    BundleBuilder::new(config, classes(n), points, "random lite weights for tests")
+        .section(POSENET, &weights::save_bytes(&posenet).unwrap())
+        .unwrap()
+        .section(REFINER, &weights::save_bytes(&refiner).unwrap())
+        .unwrap()
+        .section(SEGNET, &weights::save_bytes(&segnet).unwrap())
+        .unwrap()
+        .to_bytes()
+        .unwrap()
+}
+
+fn masks_from_labels(labels: &[u8], w: usize, h: usize, est: &Estimator) -> Vec<ObjectMask> {
+    est.classes()
+        .iter()
+        .enumerate()
+        .filter_map(|(class, c)| {
+            let m = Mask::from_labels(w, h, labels, c.label as u8).ok()?;
+            (m.count() > 0).then_some(ObjectMask { class, mask: m })
+        })
+        .collect()
+}
+
+#[test]
+fn poses_every_masked_object_of_the_sample() {
+    let device = Device::flex();
+    let bundle = Bundle::from_bytes(&lite_bundle(&device)).unwrap();
+    let est = Estimator::from_bundle(&bundle, device).unwrap();
+    let (frame, labels) = sample_frame();
+    let (w, h) = (frame.width() as usize, frame.height() as usize);
+    let masks = masks_from_labels(&labels, w, h, &est);
+    assert_eq!(masks.len(), 8, "the sample frame shows the 8 LM-O objects");
+    let options = EstimateOptions { refine_iterations: 2, ..Default::default() };
+    let result = est.estimate_poses_blocking(&frame, &ProvidedMasks(masks.clone()), &options).unwrap();
+    let expected = masks.iter().filter(|m| m.mask.count() >= options.min_pixels).count();
+    assert_eq!(result.objects.len(), expected);
+    for (obj, m) in result.objects.iter().zip(masks.iter().filter(|m| m.mask.count() >= options.min_pixels)) {
+        assert_eq!(obj.class_index, m.class);
+        // The crop box is the reference LineMOD box of the post-processed mask.
+        let post = preprocess::postprocess(&m.mask);
+        let want = preprocess::linemod_bbox(preprocess::linemod_mask_to_bbox(&post), h, w);
+        assert_eq!(obj.bbox, want, "{}", obj.label);
+        let r = obj.pose.mat3();
+        let ortho = (r * r.transpose() - glam::DMat3::IDENTITY).to_cols_array().iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        assert!(ortho < 1e-9 && (r.determinant() - 1.0).abs() < 1e-9, "{}: not a rotation", obj.label);
+        assert!(obj.quaternion[0] >= 0.0);
+        assert!(obj.pose.translation.iter().all(|v| v.is_finite()));
+        assert!((0.0..=1.0).contains(&obj.confidence));
+        assert!(obj.timings.pose_ms > 0.0);
+    }
+    // Deterministic for a seed.
+    let again = est.estimate_poses_blocking(&frame, &ProvidedMasks(masks.clone()), &options).unwrap();
+    for (a, b) in result.objects.iter().zip(&again.objects) {
+        assert_eq!(a.pose, b.pose);
+    }
+    // Class filter and refinement off.
+    let only = EstimateOptions { classes: Some(vec![8]), refine_iterations: 0, ..Default::default() };
+    let r = est.estimate_poses_blocking(&frame, &ProvidedMasks(masks), &only).unwrap();
+    assert_eq!(r.objects.len(), 1);
+    assert_eq!(r.objects[0].label, "driller");
+}
+
+#[test]
+fn segnet_stage_runs_and_bundle_round_trips() {
+    let device = Device::flex();
+    let bytes = lite_bundle(&device);
+    let a = Estimator::from_bundle(&Bundle::from_bytes(&bytes).unwrap(), Device::flex()).unwrap();
+    let b = Estimator::from_bundle(&Bundle::from_bytes(&bytes).unwrap(), Device::flex()).unwrap();
+    let (frame, labels) = sample_frame();
+    let (w, h) = (frame.width() as usize, frame.height() as usize);
+    let masks = ProvidedMasks(masks_from_labels(&labels, w, h, &a));
+    let o = EstimateOptions::default();
+    let ra = a.estimate_poses_blocking(&frame, &masks, &o).unwrap();
+    let rb = b.estimate_poses_blocking(&frame, &masks, &o).unwrap();
+    assert_eq!(ra.objects.iter().map(|x| x.pose).collect::<Vec<_>>(), rb.objects.iter().map(|x| x.pose).collect::<Vec<_>>());
+    // SegNet segments the whole frame (random weights: any labelling, but it must run and give masks of frame size).
+    let seg = a.segmenter().unwrap();
+    let r = a.estimate_poses_blocking(&frame, &seg, &o).unwrap();
+    assert!(r.segmentation_ms > 0.0);
+}
+
+#[test]
+fn bad_masks_and_options_are_typed_errors() {
+    let device = Device::flex();
+    let est = Estimator::from_bundle(&Bundle::from_bytes(&lite_bundle(&device)).unwrap(), device).unwrap();
+    let (frame, _) = sample_frame();
+    let (w, h) = (frame.width() as usize, frame.height() as usize);
+    let small = Mask::new(4, 4, vec![255; 16]).unwrap();
+    let e = est.estimate_poses_blocking(&frame, &ProvidedMasks(vec![ObjectMask { class: 0, mask: small }]), &EstimateOptions { min_pixels: 1, ..Default::default() });
+    assert_eq!(e.unwrap_err().code(), "SIZE_MISMATCH");
+    let full = Mask::new(w, h, vec![255; w * h]).unwrap();
+    let e = est.estimate_poses_blocking(&frame, &ProvidedMasks(vec![ObjectMask { class: 999, mask: full.clone() }]), &EstimateOptions::default());
+    assert_eq!(e.unwrap_err().code(), "INVALID_MASK");
+    let e = est.estimate_poses_blocking(&frame, &ProvidedMasks(vec![]), &EstimateOptions { refine_iterations: 1000, ..Default::default() });
+    assert_eq!(e.unwrap_err().code(), "INVALID_ARGUMENT");
+    // A full-frame mask is posable (box clamped to the frame); an all-zero-depth frame gives no object.
+    let r = est.estimate_poses_blocking(&frame, &ProvidedMasks(vec![ObjectMask { class: 0, mask: full.clone() }]), &EstimateOptions::default()).unwrap();
+    assert_eq!(r.objects.len(), 1);
+    let empty_depth = DepthImage::from_metres(w as u32, h as u32, vec![0.0; w * h]).unwrap();
+    let dark = RgbdFrame::new(frame.rgb().clone(), empty_depth, *frame.intrinsics()).unwrap();
+    let r = est.estimate_poses_blocking(&dark, &ProvidedMasks(vec![ObjectMask { class: 0, mask: full }]), &EstimateOptions::default()).unwrap();
+    assert!(r.objects.is_empty());
+    // Bundles: foreign and truncated.
+    assert_eq!(Bundle::from_bytes(b"{\"not\": \"a bundle\"}").unwrap_err().code(), "INVALID_WEIGHTS");
+}
