@@ -24,4 +24,11 @@ fn main() {
         }
     }
     println!("cargo:rustc-env=MF_FIXTURES_DIR={}", dir.display());
+
+    // The wasm build embeds the shipped default model when `models/default.mfb` exists.
+    println!("cargo::rustc-check-cfg=cfg(mf_default_model)");
+    println!("cargo:rerun-if-changed=models/default.mfb");
+    if root.join("models/default.mfb").is_file() {
+        println!("cargo:rustc-cfg=mf_default_model");
+    }
 }
