@@ -63,6 +63,26 @@ enum Command {
     Preprocess(FrameArgs),
     /// Pre-process the bundled sample frame (with its ground truth).
     Sample,
+    /// Write a model bundle with freshly initialised (untrained) networks for the objects of a
+    /// BOP models folder (`models_info.json`, optional `names.json`, `obj_NNNNNN.ply` in mm):
+    /// the starting point of training, and a small model for tests.
+    InitBundle(InitBundleArgs),
+}
+
+#[derive(clap::Args)]
+struct InitBundleArgs {
+    /// BOP models folder.
+    #[arg(long)]
+    objects: PathBuf,
+    /// Network preset: `lite` or `reference`.
+    #[arg(long, default_value = "lite")]
+    preset: String,
+    /// Output bundle file.
+    #[arg(long)]
+    out: PathBuf,
+    /// Display-mesh decimation cell, millimetres.
+    #[arg(long, default_value_t = 6.0)]
+    mesh_cell_mm: f32,
 }
 
 fn read(path: &Path) -> Result<Vec<u8>> {
@@ -158,10 +178,73 @@ fn preprocess_frame(args: &FrameArgs) -> Result<serde_json::Value> {
     Ok(json!({ "width": w, "height": h, "intrinsics": frame.intrinsics(), "objects": objects }))
 }
 
+/// The class table of a BOP models folder: ids from `models_info.json`, names from `names.json`
+/// (else `obj_N`), diameters mm → m, symmetric when BOP lists symmetries.
+pub fn bop_classes(objects: &Path) -> Result<Vec<crate::bundle::ClassInfo>> {
+    let info: serde_json::Value = serde_json::from_str(&read_text(&objects.join("models_info.json"))?)
+        .map_err(|e| Error::InvalidArgument(format!("models_info.json: {e}")))?;
+    let names: serde_json::Value = read_text(&objects.join("names.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(json!({}));
+    let map = info.as_object().ok_or_else(|| Error::InvalidArgument("models_info.json is not an object".into()))?;
+    let mut classes = Vec::new();
+    for (id, v) in map {
+        let obj_id: u32 = id.parse().map_err(|_| Error::InvalidArgument(format!("object id `{id}` is not a number")))?;
+        if obj_id == 0 || obj_id > 255 {
+            return Err(Error::InvalidArgument(format!("object id {obj_id} must be 1..=255 (it is a label value)")));
+        }
+        let diameter = v["diameter"].as_f64().ok_or_else(|| Error::InvalidArgument(format!("object {id}: no diameter")))? / 1000.0;
+        let symmetric = v.get("symmetries_discrete").is_some() || v.get("symmetries_continuous").is_some();
+        let name = names[id].as_str().map(str::to_string).unwrap_or_else(|| format!("obj_{obj_id}"));
+        classes.push(crate::bundle::ClassInfo { obj_id, name, label: obj_id, diameter, symmetric });
+    }
+    classes.sort_by_key(|c| c.obj_id);
+    Ok(classes)
+}
+
+fn init_bundle(args: &InitBundleArgs) -> Result<Vec<u8>> {
+    use crate::bundle::{BundleBuilder, POSENET, REFINER, SEGNET};
+    use crate::nn::{NetConfig, PoseNet, PoseRefineNet, SegNet};
+    use burn::prelude::Device;
+    let classes = bop_classes(&args.objects)?;
+    let mut config = match args.preset.as_str() {
+        "lite" => NetConfig::lite(),
+        "reference" => NetConfig::reference(),
+        other => return Err(Error::InvalidArgument(format!("unknown preset `{other}` (lite, reference)"))),
+    };
+    config.posenet.num_objects = classes.len();
+    config.refiner.num_objects = classes.len();
+    config.segnet.num_labels = classes.iter().map(|c| c.label as usize).max().unwrap_or(0) + 1;
+    config.validate()?;
+    let device = Device::flex();
+    let posenet = PoseNet::new(&config.posenet, &device)?;
+    let refiner = PoseRefineNet::new(&config.refiner, &device)?;
+    let segnet = SegNet::new(&config.segnet, &device)?;
+    let points = config.posenet.num_points;
+    let mut b = BundleBuilder::new(config, classes.clone(), points, format!("untrained {} networks", args.preset))
+        .section(SEGNET, &crate::weights::save_bytes(&segnet)?)?
+        .section(POSENET, &crate::weights::save_bytes(&posenet)?)?
+        .section(REFINER, &crate::weights::save_bytes(&refiner)?)?;
+    for c in &classes {
+        let path = args.objects.join(format!("obj_{:06}.ply", c.obj_id));
+        if let Ok(bytes) = std::fs::read(&path) {
+            let mesh = crate::mesh::Mesh::from_ply(&bytes)?.decimated(args.mesh_cell_mm).scaled(0.001);
+            b = b.mesh(c.obj_id, &mesh)?;
+        }
+    }
+    b.to_bytes()
+}
+
 fn run() -> Result<()> {
     let cli = Cli::parse();
     let out = match cli.command {
         Command::Preprocess(args) => preprocess_frame(&args)?,
+        Command::InitBundle(args) => {
+            let bytes = init_bundle(&args)?;
+            std::fs::write(&args.out, &bytes).map_err(|e| Error::Io(format!("{}: {e}", args.out.display())))?;
+            json!({ "bundle": args.out.display().to_string(), "bytes": bytes.len() })
+        }
         Command::Sample => {
             let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples");
             let dir = root.join("lmo-000003");

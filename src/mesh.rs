@@ -242,6 +242,52 @@ impl Mesh {
     }
 }
 
+impl Mesh {
+    /// Vertex-clustering decimation: vertices are merged per cubic cell of side `cell` (mesh
+    /// units), faces that collapse are dropped. Keeps display meshes small for the web.
+    pub fn decimated(&self, cell: f32) -> Mesh {
+        if !(cell > 0.0) || self.vertices.is_empty() {
+            return self.clone();
+        }
+        let key = |v: &[f32; 3]| v.map(|x| (x / cell).floor() as i64);
+        let mut index: std::collections::HashMap<[i64; 3], u32> = std::collections::HashMap::new();
+        let mut sums: Vec<([f64; 3], [f64; 3], f64)> = Vec::new();
+        let mut remap = Vec::with_capacity(self.vertices.len());
+        for (i, v) in self.vertices.iter().enumerate() {
+            let k = key(v);
+            let id = *index.entry(k).or_insert_with(|| {
+                sums.push(([0.0; 3], [0.0; 3], 0.0));
+                (sums.len() - 1) as u32
+            });
+            let s = &mut sums[id as usize];
+            for a in 0..3 {
+                s.0[a] += v[a] as f64;
+                if let Some(c) = &self.colors {
+                    s.1[a] += c[i][a] as f64;
+                }
+            }
+            s.2 += 1.0;
+            remap.push(id);
+        }
+        let vertices = sums.iter().map(|s| s.0.map(|x| (x / s.2) as f32)).collect();
+        let colors = self.colors.as_ref().map(|_| sums.iter().map(|s| s.1.map(|x| (x / s.2).round() as u8)).collect());
+        let mut seen = std::collections::HashSet::new();
+        let mut faces = Vec::new();
+        for f in &self.faces {
+            let g = f.map(|i| remap[i as usize]);
+            if g[0] == g[1] || g[1] == g[2] || g[0] == g[2] {
+                continue;
+            }
+            let mut sorted = g;
+            sorted.sort_unstable();
+            if seen.insert(sorted) {
+                faces.push(g);
+            }
+        }
+        Mesh { vertices, colors, faces }
+    }
+}
+
 /// (end of header text, start of body) — the body starts after the newline following `end_header`.
 fn find_header_end(bytes: &[u8]) -> Option<(usize, usize)> {
     let pat = b"end_header";
