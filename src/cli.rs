@@ -67,6 +67,8 @@ enum Command {
     /// BOP models folder (`models_info.json`, optional `names.json`, `obj_NNNNNN.ply` in mm):
     /// the starting point of training, and a small model for tests.
     InitBundle(InitBundleArgs),
+    /// Render synthetic BOP-format training scenes from object models.
+    Render(RenderArgs),
 }
 
 #[derive(clap::Args)]
@@ -245,6 +247,7 @@ fn run() -> Result<()> {
             std::fs::write(&args.out, &bytes).map_err(|e| Error::Io(format!("{}: {e}", args.out.display())))?;
             json!({ "bundle": args.out.display().to_string(), "bytes": bytes.len() })
         }
+        Command::Render(args) => render_command(&args)?,
         Command::Sample => {
             let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples");
             let dir = root.join("lmo-000003");
@@ -272,4 +275,87 @@ pub fn main() {
         eprintln!("error [{}]: {e}", e.code());
         std::process::exit(2);
     }
+}
+
+/// Arguments of `render` (see `crate::data::render`).
+#[derive(clap::Args)]
+struct RenderArgs {
+    /// Folder of `obj_NNNNNN.ply` models in mm (with `models_info.json`, `names.json` if present).
+    #[arg(long)]
+    objects: PathBuf,
+    /// Output dataset root (gets `models/`, `camera.json` and `SPLIT/SCENE/...`).
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value_t = 1)]
+    scenes: usize,
+    #[arg(long, default_value_t = 10)]
+    images_per_scene: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long, default_value_t = 640)]
+    width: u32,
+    #[arg(long, default_value_t = 480)]
+    height: u32,
+    #[arg(long, default_value_t = 572.4114)]
+    fx: f64,
+    #[arg(long, default_value_t = 573.57043)]
+    fy: f64,
+    #[arg(long, default_value_t = 325.2611)]
+    cx: f64,
+    #[arg(long, default_value_t = 242.04899)]
+    cy: f64,
+    /// Folder of background photos (PNG/JPEG); procedural backgrounds otherwise.
+    #[arg(long)]
+    backgrounds: Option<PathBuf>,
+    /// Only these object ids (comma-separated).
+    #[arg(long, value_delimiter = ',')]
+    ids: Option<Vec<u32>>,
+    #[arg(long, default_value_t = 3)]
+    min_objects: usize,
+    #[arg(long, default_value_t = 8)]
+    max_objects: usize,
+    /// BOP split folder name.
+    #[arg(long, default_value = "train_synt")]
+    split: String,
+    /// No depth noise and no RGB augmentation (exact depth).
+    #[arg(long)]
+    clean: bool,
+    /// No table: only the objects have depth (like lmo-dev).
+    #[arg(long)]
+    no_plane: bool,
+    /// Worker threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn render_command(a: &RenderArgs) -> Result<serde_json::Value> {
+    use crate::data::render::{RenderConfig, render_dataset};
+    let models = crate::data::models::load_models(&a.objects, a.ids.as_deref())?;
+    let mut cfg = RenderConfig {
+        width: a.width,
+        height: a.height,
+        intrinsics: crate::Intrinsics::new(a.fx, a.fy, a.cx, a.cy)?,
+        scenes: a.scenes,
+        images_per_scene: a.images_per_scene,
+        seed: a.seed,
+        split: a.split.clone(),
+        objects_per_image: (a.min_objects, a.max_objects),
+        ground_plane: !a.no_plane,
+        threads: a.threads,
+        ..RenderConfig::default()
+    };
+    if a.clean {
+        cfg = cfg.clean();
+    }
+    let stats = render_dataset(&models, Some(&a.objects), a.backgrounds.as_deref(), &a.out, &cfg, !a.quiet)?;
+    Ok(json!({
+        "images": stats.images,
+        "seconds": stats.seconds,
+        "images_per_second": stats.images_per_second(),
+        "split_dir": stats.split_dir,
+        "objects": models.iter().map(|m| m.obj_id).collect::<Vec<_>>(),
+    }))
 }

@@ -23,6 +23,8 @@ pub mod pipeline;
 pub mod pose;
 pub mod preprocess;
 pub mod tensorfile;
+#[cfg(all(feature = "native", not(target_arch = "wasm32")))]
+pub mod train;
 #[cfg(target_arch = "wasm32")]
 pub mod web;
 pub mod weights;

@@ -63,6 +63,14 @@ impl Rng {
         (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
     }
 
+    /// Approximately standard normal from one 64-bit draw (Irwin–Hall sum of four 16-bit
+    /// uniforms, rescaled): cheap enough for per-pixel sensor noise, tails cut at ±3.46 σ.
+    pub fn fast_normal(&mut self) -> f32 {
+        let r = self.next_u64();
+        let s = (r & 0xFFFF) + ((r >> 16) & 0xFFFF) + ((r >> 32) & 0xFFFF) + (r >> 48);
+        (s as f32 / 65535.0 - 2.0) * 1.732_050_8
+    }
+
     /// Index drawn with probability proportional to `weights` (all ≥ 0; uniform if they sum to 0).
     pub fn weighted(&mut self, weights: &[f64]) -> usize {
         let total: f64 = weights.iter().sum();

@@ -51,6 +51,19 @@ impl GBuffer {
     }
 }
 
+/// `floor` / `ceil` to integers without a libm call (the baseline x86-64 target has no SSE4.1
+/// rounding instruction, and these run per scanline). Saturating, NaN → 0.
+#[inline(always)]
+pub(crate) fn floor_i64(x: f64) -> i64 {
+    let i = x as i64;
+    i - ((i as f64) > x) as i64
+}
+#[inline(always)]
+pub(crate) fn ceil_i64(x: f64) -> i64 {
+    let i = x as i64;
+    i + ((i as f64) < x) as i64
+}
+
 /// One edge function `F(p) = sign · ((p.y − a.y)·d.x − (p.x − a.x)·d.y)` with `a`, `d` from the
 /// canonically ordered endpoints.
 #[derive(Clone, Copy)]
@@ -94,10 +107,10 @@ pub fn scan_triangle(s: [[f64; 2]; 3], window: [i64; 4], mut f: impl FnMut(i64, 
     let inv_area = 1.0 / area.abs();
     let min = |k: usize| s[0][k].min(s[1][k]).min(s[2][k]);
     let max = |k: usize| s[0][k].max(s[1][k]).max(s[2][k]);
-    let x0 = (min(0).ceil() as i64).max(window[0]);
-    let x1 = (max(0).floor() as i64).min(window[1]);
-    let y0 = (min(1).ceil() as i64).max(window[2]);
-    let y1 = (max(1).floor() as i64).min(window[3]);
+    let x0 = ceil_i64(min(0)).max(window[0]);
+    let x1 = floor_i64(max(0)).min(window[1]);
+    let y0 = ceil_i64(min(1)).max(window[2]);
+    let y1 = floor_i64(max(1)).min(window[3]);
     if x0 > x1 || y0 > y1 {
         return;
     }
@@ -116,9 +129,9 @@ pub fn scan_triangle(s: [[f64; 2]; 3], window: [i64; 4], mut f: impl FnMut(i64, 
             } else {
                 let xc = edge.ax + r / edge.dy;
                 if sd > 0.0 {
-                    hi = hi.min((xc.floor() as i64).saturating_add(1));
+                    hi = hi.min(floor_i64(xc).saturating_add(1));
                 } else {
-                    lo = lo.max((xc.ceil() as i64).saturating_sub(1));
+                    lo = lo.max(ceil_i64(xc).saturating_sub(1));
                 }
             }
         }

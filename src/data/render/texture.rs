@@ -1,6 +1,7 @@
 //! Procedural and image textures for the backgrounds and the ground plane. Randomised per image
 //! so that a network trained on the renders cannot key on one background.
 
+use super::raster::floor_i64;
 use crate::data::rng::Rng;
 use crate::frame::RgbImage;
 use std::sync::Arc;
@@ -15,9 +16,8 @@ fn lattice(ix: i64, iy: i64, seed: u64) -> f32 {
 
 /// Smoothly interpolated value noise in [0, 1).
 fn value_noise(x: f64, y: f64, seed: u64) -> f32 {
-    let (fx, fy) = (x.floor(), y.floor());
-    let (ix, iy) = (fx as i64, fy as i64);
-    let (tx, ty) = ((x - fx) as f32, (y - fy) as f32);
+    let (ix, iy) = (floor_i64(x), floor_i64(y));
+    let (tx, ty) = ((x - ix as f64) as f32, (y - iy as f64) as f32);
     // Quintic fade: continuous second derivative, no grid artefacts in shading.
     let fade = |t: f32| t * t * t * (t * (t * 6.0 - 15.0) + 10.0);
     let (sx, sy) = (fade(tx), fade(ty));
@@ -109,7 +109,7 @@ impl Texture {
             Texture::Checker { c0, c1, size, angle, grain, seed } => {
                 let (s, c) = angle.sin_cos();
                 let (u, v) = ((c * x + s * y) / size, (-s * x + c * y) / size);
-                let odd = (u.floor() as i64 + v.floor() as i64).rem_euclid(2) == 1;
+                let odd = (floor_i64(u) + floor_i64(v)).rem_euclid(2) == 1;
                 let base = if odd { *c1 } else { *c0 };
                 let g = 1.0 + grain * (2.0 * value_noise(u * 9.0, v * 9.0, *seed) - 1.0);
                 base.map(|ch| (ch * g).clamp(0.0, 1.0))
@@ -138,13 +138,12 @@ fn sample_mirrored(img: &RgbImage, u: f64, v: f64) -> [f32; 3] {
         let p = i.rem_euclid(2 * n);
         if p < n { p } else { 2 * n - 1 - p }
     };
-    let (fu, fv) = (u.floor(), v.floor());
-    let (tu, tv) = ((u - fu) as f32, (v - fv) as f32);
+    let (x0, y0) = (floor_i64(u), floor_i64(v));
+    let (tu, tv) = ((u - x0 as f64) as f32, (v - y0 as f64) as f32);
     let px = |x: i64, y: i64| {
         let i = (mirror(y, h) * w + mirror(x, w)) as usize * 3;
         [img.data[i] as f32, img.data[i + 1] as f32, img.data[i + 2] as f32]
     };
-    let (x0, y0) = (fu as i64, fv as i64);
     let top = mix3(px(x0, y0), px(x0 + 1, y0), tu);
     let bottom = mix3(px(x0, y0 + 1), px(x0 + 1, y0 + 1), tu);
     mix3(top, bottom, tv).map(|c| c / 255.0)

@@ -1,0 +1,187 @@
+//! Training examples: one annotated object of a BOP image → the exact inputs the pipeline feeds
+//! PoseNet at test time (post-processed mask, reference box, masked crop, `choose`, cloud), plus
+//! the loss targets, with DenseFusion's augmentations (translation noise on cloud and target,
+//! colour jitter on the crop).
+
+use crate::data::bop::{Sample, SampleObject};
+use crate::error::{Error, Result};
+use crate::nn::reference::{mask_planes, normalize_rgb};
+use crate::pose::Pose;
+use crate::preprocess::crop::SplitMix64;
+use crate::preprocess::{self, BBox, DepthConvention};
+
+/// Augmentation strengths.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Augment {
+    /// Uniform translation noise (m) added to cloud and target (DenseFusion: 0.03).
+    pub noise_trans: f32,
+    /// Brightness / contrast / saturation jitter (fraction), hue shift (fraction of a turn).
+    pub brightness: f32,
+    pub contrast: f32,
+    pub saturation: f32,
+    pub hue: f32,
+    /// Gaussian pixel noise σ (0..255 scale).
+    pub pixel_noise: f32,
+}
+
+impl Default for Augment {
+    fn default() -> Self {
+        // DenseFusion's ColorJitter(0.2, 0.2, 0.2, 0.05) and noise_trans 0.03.
+        Self { noise_trans: 0.03, brightness: 0.2, contrast: 0.2, saturation: 0.2, hue: 0.05, pixel_noise: 4.0 }
+    }
+}
+
+impl Augment {
+    pub const NONE: Augment = Augment { noise_trans: 0.0, brightness: 0.0, contrast: 0.0, saturation: 0.0, hue: 0.0, pixel_noise: 0.0 };
+}
+
+/// One PoseNet training input with its targets.
+#[derive(Debug, Clone)]
+pub struct PoseExample {
+    pub class_index: usize,
+    pub symmetric: bool,
+    pub height: usize,
+    pub width: usize,
+    /// Normalised crop planes `3×h×w`.
+    pub image: Vec<f32>,
+    /// Mask planes `c×h×w` (0/255).
+    pub mask: Vec<f32>,
+    pub choose: Vec<i64>,
+    /// Cloud `n×3` (m).
+    pub points: Vec<f32>,
+    /// Model points `m×3` (m, object frame).
+    pub model_points: Vec<f32>,
+    /// Model points in the (noised) ground-truth pose `m×3`.
+    pub target: Vec<f32>,
+    pub pose: Pose,
+}
+
+fn uniform(rng: &mut SplitMix64, a: f32) -> f32 {
+    (rng.next_f64() as f32 * 2.0 - 1.0) * a
+}
+
+fn gaussian(rng: &mut SplitMix64) -> f32 {
+    // Box–Muller.
+    let u1 = rng.next_f64().max(1e-12);
+    let u2 = rng.next_f64();
+    ((-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()) as f32
+}
+
+/// Colour jitter in place (RGB bytes), as torchvision's ColorJitter in spirit: brightness,
+/// contrast and saturation factors in `1 ± a`, a hue rotation, then Gaussian noise.
+pub fn jitter_colours(rgb: &mut [u8], aug: &Augment, rng: &mut SplitMix64) {
+    if *aug == Augment::NONE {
+        return;
+    }
+    let b = 1.0 + uniform(rng, aug.brightness);
+    let c = 1.0 + uniform(rng, aug.contrast);
+    let s = 1.0 + uniform(rng, aug.saturation);
+    let h = uniform(rng, aug.hue) * std::f32::consts::TAU;
+    let mean = {
+        let n = (rgb.len() / 3).max(1) as f32;
+        rgb.chunks_exact(3).map(|p| 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32).sum::<f32>() / n
+    };
+    // Hue rotation about the grey axis (YIQ-style rotation matrix).
+    let (cos, sin) = (h.cos(), h.sin());
+    let hue = [
+        [0.299 + 0.701 * cos + 0.168 * sin, 0.587 - 0.587 * cos + 0.330 * sin, 0.114 - 0.114 * cos - 0.497 * sin],
+        [0.299 - 0.299 * cos - 0.328 * sin, 0.587 + 0.413 * cos + 0.035 * sin, 0.114 - 0.114 * cos + 0.292 * sin],
+        [0.299 - 0.300 * cos + 1.250 * sin, 0.587 - 0.588 * cos - 1.050 * sin, 0.114 + 0.886 * cos - 0.203 * sin],
+    ];
+    for p in rgb.chunks_exact_mut(3) {
+        if p == [0, 0, 0] {
+            continue; // outside the mask (the masked crop's zeros stay zeros)
+        }
+        let mut v = [p[0] as f32 * b, p[1] as f32 * b, p[2] as f32 * b];
+        for x in &mut v {
+            *x = (*x - mean) * c + mean;
+        }
+        let grey = 0.299 * v[0] + 0.587 * v[1] + 0.114 * v[2];
+        for x in &mut v {
+            *x = grey + (*x - grey) * s;
+        }
+        let r = [0, 1, 2].map(|i| hue[i][0] * v[0] + hue[i][1] * v[1] + hue[i][2] * v[2]);
+        for i in 0..3 {
+            let noisy = r[i] + aug.pixel_noise * gaussian(rng);
+            p[i] = noisy.round().clamp(1.0, 255.0) as u8;
+        }
+    }
+}
+
+/// Builds the PoseNet example of `object` in `sample`; `None` when its mask has no usable pixel.
+#[allow(clippy::too_many_arguments)]
+pub fn pose_example(
+    sample: &Sample,
+    object: &SampleObject,
+    class_index: usize,
+    symmetric: bool,
+    model_points: &[[f32; 3]],
+    num_points: usize,
+    mask_channels: Option<usize>,
+    aug: &Augment,
+    rng: &mut SplitMix64,
+) -> Result<Option<PoseExample>> {
+    let frame = sample.frame()?;
+    let (w, h) = (frame.width() as usize, frame.height() as usize);
+    if object.mask.count() == 0 {
+        return Ok(None);
+    }
+    let mask = preprocess::postprocess(&object.mask);
+    let bbox = preprocess::linemod_bbox(preprocess::linemod_mask_to_bbox(&mask), h, w);
+    if !bbox.fits(h, w) || bbox.height() % 8 != 0 || bbox.width() % 8 != 0 {
+        return Ok(None);
+    }
+    let mut crop = preprocess::crop_object(&frame, &mask, bbox)?;
+    let valid = crop.valid_pixels();
+    if valid.is_empty() {
+        return Ok(None);
+    }
+    let choose = preprocess::choose_pixels(&valid, num_points, rng)?;
+    let k = frame.intrinsics();
+    let crop_k = crate::Intrinsics::new(k.fx, k.fy, k.cx - bbox.cmin as f64, k.cy - bbox.rmin as f64)?;
+    let whole = BBox { rmin: 0, rmax: bbox.height(), cmin: 0, cmax: bbox.width() };
+    let cloud = preprocess::backproject(&crop.depth, crop.width(), &crop_k, &whole, &choose, DepthConvention::Metres)?;
+    let add_t = [uniform(rng, aug.noise_trans), uniform(rng, aug.noise_trans), uniform(rng, aug.noise_trans)];
+    let points: Vec<f32> = cloud.iter().flat_map(|p| [p[0] + add_t[0], p[1] + add_t[1], p[2] + add_t[2]]).collect();
+    let target: Vec<f32> = model_points
+        .iter()
+        .flat_map(|p| {
+            let q = object.pose.transform_point(p.map(f64::from));
+            [q[0] as f32 + add_t[0], q[1] as f32 + add_t[1], q[2] as f32 + add_t[2]]
+        })
+        .collect();
+    jitter_colours(&mut crop.rgb, aug, rng);
+    let (ch, cw) = (crop.height(), crop.width());
+    let image = normalize_rgb(&crop.rgb, ch * cw).ok_or_else(|| Error::SizeMismatch("crop".into()))?;
+    let mask = mask_channels.map(|c| mask_planes(&crop.mask, c)).unwrap_or_default();
+    Ok(Some(PoseExample {
+        class_index,
+        symmetric,
+        height: ch,
+        width: cw,
+        image,
+        mask,
+        choose: choose.iter().map(|&c| c as i64).collect(),
+        points,
+        model_points: model_points.iter().flatten().copied().collect(),
+        target,
+        pose: object.pose,
+    }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn jitter_keeps_outside_pixels_and_none_is_identity() {
+        let mut rng = SplitMix64::new(3);
+        let mut px = vec![0, 0, 0, 100, 150, 200];
+        jitter_colours(&mut px, &Augment::default(), &mut rng);
+        assert_eq!(&px[..3], &[0, 0, 0]);
+        assert!(px[3..].iter().all(|&v| v >= 1));
+        let mut same = vec![10, 20, 30];
+        jitter_colours(&mut same, &Augment::NONE, &mut rng);
+        assert_eq!(same, vec![10, 20, 30]);
+    }
+}

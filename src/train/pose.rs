@@ -1,0 +1,338 @@
+//! PoseNet training (DenseFusion recipe): one crop per forward pass, gradients accumulated over
+//! `batch` crops, Adam, the confidence-weighted ADD / ADD-S loss with the released code's
+//! `w` decay; checkpoints with resume, a CSV log and a loss-curve PNG.
+//!
+//! The run folder holds `state.json` (progress), `posenet.bpk` + `optimizer.bpk` (the last
+//! checkpoint), `log.csv` and `loss.png`; `bundle.mfb` is the input bundle with the trained
+//! PoseNet swapped in, rewritten at every checkpoint.
+
+use super::examples::{Augment, PoseExample, pose_example};
+use super::loss::{ConfidenceWeight, posenet_loss};
+use super::plot;
+use crate::bundle::{Bundle, BundleBuilder, POSENET};
+use crate::data::bop::BopScene;
+use crate::data::models::load_models;
+use crate::data::progress::{Progress, format_duration};
+use crate::error::{Error, Result};
+use crate::nn::{MaskEncoder, PoseNet};
+use crate::preprocess::crop::SplitMix64;
+use crate::weights;
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsAccumulator, GradientsParams};
+use burn::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Everything a PoseNet run needs (also its `config.json` in the run folder).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PoseTrainConfig {
+    /// BOP scene folders, or split folders holding scene folders.
+    pub data: Vec<PathBuf>,
+    /// BOP models folder (meshes in mm) for the loss's model points.
+    pub objects: PathBuf,
+    /// The bundle to start from (`init-bundle`, or an earlier run's `bundle.mfb`).
+    pub init: PathBuf,
+    pub epochs: usize,
+    pub lr: f64,
+    /// Crops per optimiser step (gradients accumulated).
+    pub batch: usize,
+    pub seed: u64,
+    /// Model points in the loss (DenseFusion: 500).
+    pub model_points: usize,
+    /// Instances less visible than this are skipped.
+    pub min_visib: f64,
+    /// Cap on crops per epoch (`None` = all).
+    pub max_items_per_epoch: Option<usize>,
+    /// Steps between checkpoints.
+    pub checkpoint_every: usize,
+    pub augment: Augment,
+    pub weight: ConfidenceWeight,
+}
+
+impl Default for PoseTrainConfig {
+    fn default() -> Self {
+        Self {
+            data: Vec::new(),
+            objects: PathBuf::new(),
+            init: PathBuf::new(),
+            epochs: 10,
+            lr: 1e-4,
+            batch: 8,
+            seed: 1,
+            model_points: 500,
+            min_visib: 0.1,
+            max_items_per_epoch: None,
+            checkpoint_every: 200,
+            augment: Augment::default(),
+            weight: ConfidenceWeight::default(),
+        }
+    }
+}
+
+/// Where a run stands (`state.json`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrainState {
+    pub epoch: usize,
+    /// Items of the current epoch already done.
+    pub position: usize,
+    pub steps: usize,
+    pub seconds: f64,
+    pub weight: Option<ConfidenceWeight>,
+    /// Mean distance of the most confident point, per finished epoch (m).
+    pub epoch_mean_dis: Vec<f64>,
+}
+
+/// One training item: an annotated object of an image of a scene.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Item {
+    scene: usize,
+    image_id: u32,
+    gt_index: usize,
+}
+
+fn io(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::Io(format!("{}: {e}", path.display()))
+}
+
+/// Scene folders under each `data` entry (an entry with `scene_gt.json` is a scene itself).
+pub fn find_scenes(data: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for d in data {
+        if d.join("scene_gt.json").is_file() {
+            out.push(d.clone());
+            continue;
+        }
+        let mut dirs: Vec<PathBuf> = std::fs::read_dir(d)
+            .map_err(|e| io(d, e))?
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.join("scene_gt.json").is_file())
+            .collect();
+        dirs.sort();
+        if dirs.is_empty() {
+            return Err(Error::Io(format!("{}: no BOP scene folders", d.display())));
+        }
+        out.extend(dirs);
+    }
+    Ok(out)
+}
+
+fn shuffle<T>(v: &mut [T], rng: &mut SplitMix64) {
+    for i in (1..v.len()).rev() {
+        let j = (rng.next_u64() % (i as u64 + 1)) as usize;
+        v.swap(i, j);
+    }
+}
+
+/// The model points of each class: `count` vertices, evenly strided, metres.
+fn class_model_points(objects: &Path, obj_ids: &[u32], count: usize) -> Result<Vec<Vec<[f32; 3]>>> {
+    let models = load_models(objects, Some(obj_ids))?;
+    Ok(obj_ids
+        .iter()
+        .map(|id| models.iter().find(|m| m.obj_id == *id).map(|m| m.mesh.subsample(count)).unwrap_or_default())
+        .collect())
+}
+
+fn example_tensors(ex: &PoseExample, device: &Device) -> (Tensor<4>, Option<Tensor<4>>, Tensor<3>, Tensor<2, Int>, Tensor<1, Int>) {
+    let (h, w) = (ex.height, ex.width);
+    let n = ex.choose.len();
+    let image = Tensor::from_data(TensorData::new(ex.image.clone(), [1, 3, h, w]), device);
+    let mask = (!ex.mask.is_empty()).then(|| {
+        let c = ex.mask.len() / (h * w);
+        Tensor::from_data(TensorData::new(ex.mask.clone(), [1, c, h, w]), device)
+    });
+    let points = Tensor::from_data(TensorData::new(ex.points.clone(), [1, n, 3]), device);
+    let choose = Tensor::from_data(TensorData::new(ex.choose.clone(), [1, n]), device);
+    let obj = Tensor::from_data(TensorData::new(vec![ex.class_index as i64], [1]), device);
+    (image, mask, points, choose, obj)
+}
+
+/// One forward + backward pass; returns (loss, distance of the most confident point, grads).
+pub fn pose_step(posenet: &PoseNet, ex: &PoseExample, w: f32, device: &Device) -> Result<(f32, f32, GradientsParams)> {
+    let (image, mask, points, choose, obj) = example_tensors(ex, device);
+    let out = posenet.forward(image, mask, points.clone(), choose, obj)?;
+    let m = ex.model_points.len() / 3;
+    let model_points = Tensor::from_data(TensorData::new(ex.model_points.clone(), [m, 3]), device);
+    let target = Tensor::from_data(TensorData::new(ex.target.clone(), [m, 3]), device);
+    let confidence = out.confidence.clone();
+    let (loss, dis) = posenet_loss(out.rotation, out.translation, out.confidence, points, model_points, target, w, ex.symmetric)?;
+    let loss_value = loss.clone().into_data().to_vec::<f32>().map_err(|e| Error::Backend(format!("{e:?}")))?[0];
+    if !loss_value.is_finite() {
+        return Err(Error::Backend("training diverged: non-finite loss".into()));
+    }
+    let c = confidence.detach().into_data().to_vec::<f32>().map_err(|e| Error::Backend(format!("{e:?}")))?;
+    let d = dis.detach().into_data().to_vec::<f32>().map_err(|e| Error::Backend(format!("{e:?}")))?;
+    let best = c.iter().enumerate().fold(0, |b, (i, &v)| if v > c[b] { i } else { b });
+    let grads = GradientsParams::from_grads(loss.backward(), posenet);
+    Ok((loss_value, d.get(best).copied().unwrap_or(f32::NAN), grads))
+}
+
+/// Trains PoseNet per `config`, in (and resuming from) the run folder `out`.
+pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Result<TrainState> {
+    std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
+    let config_json = serde_json::to_string_pretty(config).map_err(|e| Error::InvalidArgument(e.to_string()))?;
+    std::fs::write(out.join("config.json"), config_json).map_err(|e| io(out, e))?;
+    let init_bytes = std::fs::read(&config.init).map_err(|e| io(&config.init, e))?;
+    let bundle = Bundle::from_bytes(&init_bytes)?;
+    let header = bundle.header.clone();
+    let device = Device::flex().autodiff();
+    let mut state: TrainState = match std::fs::read_to_string(out.join("state.json")) {
+        Ok(s) => serde_json::from_str(&s).map_err(|e| Error::InvalidArgument(format!("state.json: {e}")))?,
+        Err(_) => TrainState::default(),
+    };
+    let resume = out.join("posenet.bpk").is_file();
+    let posenet_bytes = if resume {
+        std::fs::read(out.join("posenet.bpk")).map_err(|e| io(out, e))?
+    } else {
+        bundle.section(POSENET).ok_or_else(|| Error::InvalidWeights("init bundle has no PoseNet".into()))?.to_vec()
+    };
+    let mut posenet = weights::load_bytes(PoseNet::new(&header.config.posenet, &device)?, &posenet_bytes)?.train();
+    let mut optim = AdamConfig::new().init();
+    if resume && out.join("optimizer.bpk").is_file() {
+        let bytes = std::fs::read(out.join("optimizer.bpk")).map_err(|e| io(out, e))?;
+        optim = optim
+            .from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
+            .map_err(|e| Error::InvalidWeights(format!("optimizer checkpoint: {e:?}")))?;
+    }
+    let mut weight = state.weight.unwrap_or(config.weight);
+    let mask_channels = match &header.config.posenet.mask {
+        MaskEncoder::None => None,
+        MaskEncoder::SharedCnn => Some(header.config.posenet.cnn.in_channels),
+        MaskEncoder::Separate(c) => Some(c.in_channels),
+    };
+
+    // Index the data.
+    let scene_dirs = find_scenes(&config.data)?;
+    let scenes: Vec<BopScene> = scene_dirs.iter().map(|d| BopScene::open(d)).collect::<Result<_>>()?;
+    let obj_ids: Vec<u32> = header.classes.iter().map(|c| c.obj_id).collect();
+    let model_points = class_model_points(&config.objects, &obj_ids, config.model_points)?;
+    let mut items = Vec::new();
+    for (s, scene) in scenes.iter().enumerate() {
+        for image_id in scene.image_ids() {
+            let infos = scene.gt_info(image_id);
+            for (g, gt) in scene.gt(image_id).iter().enumerate() {
+                let visib = infos.and_then(|i| i.get(g)).map(|i| i.visib_fract).unwrap_or(1.0);
+                if obj_ids.contains(&gt.obj_id) && visib >= config.min_visib {
+                    items.push(Item { scene: s, image_id, gt_index: g });
+                }
+            }
+        }
+    }
+    if items.is_empty() {
+        return Err(Error::InvalidArgument("no training items: no annotated instance of the bundle's classes".into()));
+    }
+    let per_epoch = config.max_items_per_epoch.map_or(items.len(), |m| m.min(items.len()));
+    let mut log = std::fs::OpenOptions::new().create(true).append(true).open(out.join("log.csv")).map_err(|e| io(out, e))?;
+    if state.steps == 0 && state.position == 0 && state.epoch == 0 {
+        writeln!(log, "epoch,step,loss,dis_m,w,seconds").map_err(|e| io(out, e))?;
+    }
+    let start = std::time::Instant::now();
+    let base_seconds = state.seconds;
+    let mut accum = GradientsAccumulator::<PoseNet>::new();
+    let mut in_batch = 0;
+    while state.epoch < config.epochs {
+        let mut order = items.clone();
+        shuffle(&mut order, &mut SplitMix64::new(config.seed ^ (state.epoch as u64 + 1).wrapping_mul(0xA24B_AED4_963E_E407)));
+        order.truncate(per_epoch);
+        let mut bar = Progress::new(&format!("posenet epoch {}/{}", state.epoch + 1, config.epochs), per_epoch as u64, progress);
+        bar.advance(state.position as u64);
+        let (mut sum_dis, mut count) = (0.0f64, 0usize);
+        while state.position < per_epoch {
+            let item = order[state.position];
+            let mut rng = SplitMix64::new(config.seed ^ ((state.epoch * per_epoch + state.position) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            state.position += 1;
+            bar.advance(1);
+            let sample = scenes[item.scene].sample(item.image_id)?;
+            let Some(object) = sample.objects.iter().find(|o| o.gt_index == item.gt_index) else { continue };
+            let Some(class_index) = obj_ids.iter().position(|&id| id == object.obj_id) else { continue };
+            let symmetric = header.classes[class_index].symmetric;
+            let Some(ex) = pose_example(
+                &sample,
+                object,
+                class_index,
+                symmetric,
+                &model_points[class_index],
+                header.num_points,
+                mask_channels,
+                &config.augment,
+                &mut rng,
+            )?
+            else {
+                continue;
+            };
+            let (loss, dis, grads) = pose_step(&posenet, &ex, weight.w, &device)?;
+            accum.accumulate(&posenet, grads);
+            in_batch += 1;
+            if in_batch == config.batch {
+                posenet = optim.step(config.lr, posenet, accum.grads());
+                in_batch = 0;
+                state.steps += 1;
+            }
+            sum_dis += dis as f64;
+            count += 1;
+            let seconds = base_seconds + start.elapsed().as_secs_f64();
+            writeln!(log, "{},{},{loss:.6},{dis:.6},{},{seconds:.1}", state.epoch, state.steps, weight.w).map_err(|e| io(out, e))?;
+            if state.position % config.checkpoint_every == 0 {
+                state.seconds = seconds;
+                state.weight = Some(weight);
+                checkpoint(out, &posenet, &optim, &state, &init_bytes)?;
+            }
+        }
+        let mean = if count > 0 { sum_dis / count as f64 } else { f64::NAN };
+        weight.update(mean as f32);
+        state.epoch_mean_dis.push(mean);
+        state.epoch += 1;
+        state.position = 0;
+        state.seconds = base_seconds + start.elapsed().as_secs_f64();
+        state.weight = Some(weight);
+        checkpoint(out, &posenet, &optim, &state, &init_bytes)?;
+        if progress {
+            eprintln!(
+                "epoch {} done: mean distance of the most confident point {:.1} mm, w {:.4}, total {}",
+                state.epoch,
+                mean * 1000.0,
+                weight.w,
+                format_duration(state.seconds)
+            );
+        }
+    }
+    Ok(state)
+}
+
+fn checkpoint(out: &Path, posenet: &PoseNet, optim: &burn::optim::ModuleOptimizer, state: &TrainState, init: &[u8]) -> Result<()> {
+    let bytes = weights::save_bytes(&posenet.valid())?;
+    // Write to temporary files and rename, so an interrupted run never leaves a torn checkpoint.
+    let write = |name: &str, data: &[u8]| -> Result<()> {
+        let tmp = out.join(format!("{name}.tmp"));
+        std::fs::write(&tmp, data).map_err(|e| io(&tmp, e))?;
+        std::fs::rename(&tmp, out.join(name)).map_err(|e| io(out, e))
+    };
+    write("posenet.bpk", &bytes)?;
+    let ob = optim.into_bytes().map_err(|e| Error::InvalidWeights(format!("optimizer state: {e:?}")))?;
+    write("optimizer.bpk", &ob)?;
+    write("state.json", serde_json::to_string_pretty(state).map_err(|e| Error::InvalidArgument(e.to_string()))?.as_bytes())?;
+    write("bundle.mfb", &replace_section(init, POSENET, &bytes)?)?;
+    plot::loss_curve(&out.join("log.csv"), &out.join("loss.png"))
+}
+
+/// `bundle` with section `name` replaced by `data` (other sections kept as they are).
+pub fn replace_section(bundle: &[u8], name: &str, data: &[u8]) -> Result<Vec<u8>> {
+    let b = Bundle::from_bytes(bundle)?;
+    let h = &b.header;
+    let mut builder = BundleBuilder::new(h.config.clone(), h.classes.clone(), h.num_points, h.description.clone());
+    let mut replaced = false;
+    for s in &h.sections {
+        if s.name == name {
+            builder = builder.section(name, data)?;
+            replaced = true;
+        } else if let Some(bytes) = b.section(&s.name) {
+            builder = builder.section(&s.name, bytes)?;
+        }
+    }
+    if !replaced {
+        builder = builder.section(name, data)?;
+    }
+    builder.to_bytes()
+}

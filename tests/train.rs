@@ -1,0 +1,106 @@
+//! Training on real frames (the LM-O development frames): the DenseFusion loss decreases when
+//! PoseNet overfits one crop, and a run writes its log, checkpoints, loss curve and bundle and
+//! resumes where it stopped.
+#![cfg(not(target_arch = "wasm32"))]
+
+use burn::optim::AdamConfig;
+use burn::prelude::*;
+use maskedfusion::bundle::{Bundle, BundleBuilder, POSENET};
+use maskedfusion::data::bop::BopScene;
+use maskedfusion::nn::{NetConfig, PoseNet};
+use maskedfusion::preprocess::crop::SplitMix64;
+use maskedfusion::train::examples::{Augment, pose_example};
+use maskedfusion::train::pose::{PoseTrainConfig, pose_step, train_posenet};
+use maskedfusion::{cli, weights};
+use std::path::PathBuf;
+
+fn shared() -> PathBuf {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let dir = std::env::var("MF_SHARED").map(PathBuf::from).unwrap_or_else(|_| root.join("../shared"));
+    assert!(dir.join("data/lmo-dev").is_dir(), "shared data not found at {} (set MF_SHARED)", dir.display());
+    dir
+}
+
+fn init_bundle(path: &std::path::Path) -> Vec<u8> {
+    let objects = shared().join("objects/lm");
+    let classes = cli::bop_classes(&objects).unwrap();
+    let mut config = NetConfig::lite();
+    config.posenet.num_objects = classes.len();
+    config.refiner.num_objects = classes.len();
+    let posenet = PoseNet::new(&config.posenet, &Device::flex()).unwrap();
+    let n = config.posenet.num_points;
+    let bytes = BundleBuilder::new(config, classes, n, "test")
+        .section(POSENET, &weights::save_bytes(&posenet).unwrap())
+        .unwrap()
+        .to_bytes()
+        .unwrap();
+    std::fs::write(path, &bytes).unwrap();
+    bytes
+}
+
+#[test]
+fn loss_falls_when_overfitting_one_crop() {
+    let dir = std::env::temp_dir().join(format!("mf-train-overfit-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bundle = Bundle::from_bytes(&init_bundle(&dir.join("init.mfb"))).unwrap();
+    let device = Device::flex().autodiff();
+    let config = &bundle.header.config;
+    let mut posenet = weights::load_bytes(PoseNet::new(&config.posenet, &device).unwrap(), bundle.section(POSENET).unwrap()).unwrap();
+    let scene = BopScene::open(&shared().join("data/lmo-dev")).unwrap();
+    let sample = scene.sample(scene.image_ids()[0]).unwrap();
+    let object = sample.objects.iter().find(|o| o.obj_id == 8).expect("the driller is in the first frame");
+    let class_index = bundle.header.classes.iter().position(|c| c.obj_id == 8).unwrap();
+    let models = maskedfusion::data::models::load_models(&shared().join("objects/lm"), Some(&[8])).unwrap();
+    let model_points = models[0].mesh.subsample(500);
+    let ex = pose_example(&sample, object, class_index, false, &model_points, bundle.header.num_points, Some(3), &Augment::NONE, &mut SplitMix64::new(1))
+        .unwrap()
+        .unwrap();
+    let mut optim = AdamConfig::new().init();
+    let mut losses = Vec::new();
+    let t = std::time::Instant::now();
+    for _ in 0..30 {
+        let (loss, _dis, grads) = pose_step(&posenet, &ex, 0.015, &device).unwrap();
+        losses.push(loss);
+        posenet = optim.step(1e-3, posenet, grads);
+    }
+    eprintln!("30 lite PoseNet steps on a {}×{} crop: {:.2?}; loss {:.4} → {:.4}", ex.height, ex.width, t.elapsed(), losses[0], losses[29]);
+    let first = losses[..3].iter().sum::<f32>() / 3.0;
+    let last = losses[27..].iter().sum::<f32>() / 3.0;
+    assert!(last < 0.7 * first, "loss did not fall: {losses:?}");
+}
+
+#[test]
+fn a_run_checkpoints_and_resumes() {
+    let dir = std::env::temp_dir().join(format!("mf-train-run-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let init = dir.join("init.mfb");
+    let init_bytes = init_bundle(&init);
+    let out = dir.join("run");
+    let mut config = PoseTrainConfig {
+        data: vec![shared().join("data/lmo-dev")],
+        objects: shared().join("objects/lm"),
+        init,
+        epochs: 1,
+        lr: 1e-3,
+        batch: 2,
+        max_items_per_epoch: Some(6),
+        checkpoint_every: 3,
+        ..Default::default()
+    };
+    let state = train_posenet(&config, &out, false).unwrap();
+    assert_eq!((state.epoch, state.position, state.steps), (1, 0, 3));
+    for f in ["log.csv", "loss.png", "state.json", "posenet.bpk", "optimizer.bpk", "bundle.mfb", "config.json"] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let log = std::fs::read_to_string(out.join("log.csv")).unwrap();
+    assert_eq!(log.lines().count(), 1 + 6);
+    let trained = Bundle::from_bytes(&std::fs::read(out.join("bundle.mfb")).unwrap()).unwrap();
+    let before = Bundle::from_bytes(&init_bytes).unwrap();
+    assert_ne!(trained.section(POSENET), before.section(POSENET), "weights did not change");
+    // Resume: a second epoch continues from the checkpoint.
+    config.epochs = 2;
+    let state = train_posenet(&config, &out, false).unwrap();
+    assert_eq!((state.epoch, state.steps), (2, 6));
+    assert_eq!(std::fs::read_to_string(out.join("log.csv")).unwrap().lines().count(), 1 + 12);
+}
