@@ -63,6 +63,10 @@ pub struct Header {
     pub classes: Vec<ClassInfo>,
     /// Points per object cloud the networks were trained with.
     pub num_points: usize,
+    /// SegNet runs on the frame downscaled by this integer factor (1 = full resolution); its
+    /// labels are upsampled back (nearest). Lite models segment at half resolution.
+    #[serde(default = "one")]
+    pub segmentation_downscale: usize,
     /// Free-form description (training data, date, ...).
     pub description: String,
     pub sections: Vec<SectionInfo>,
@@ -73,6 +77,10 @@ pub struct Header {
 pub struct Bundle {
     pub header: Header,
     payload: Vec<u8>,
+}
+
+fn one() -> usize {
+    1
 }
 
 fn sha256_hex(bytes: &[u8]) -> String {
@@ -102,6 +110,9 @@ impl Bundle {
         }
         let header: Header = serde_json::from_slice(&bytes[16..16 + header_len])
             .map_err(|e| bad(format!("bundle header is not valid: {e}")))?;
+        if header.segmentation_downscale == 0 || header.segmentation_downscale > 16 {
+            return Err(bad("segmentation downscale must be 1..=16"));
+        }
         if header.format != FORMAT_VERSION {
             return Err(bad("bundle header and file disagree on the format version"));
         }
@@ -158,9 +169,22 @@ pub struct BundleBuilder {
 
 impl BundleBuilder {
     pub fn new(config: NetConfig, classes: Vec<ClassInfo>, num_points: usize, description: impl Into<String>) -> Self {
-        let header =
-            Header { format: FORMAT_VERSION, config, classes, num_points, description: description.into(), sections: Vec::new() };
+        let header = Header {
+            format: FORMAT_VERSION,
+            config,
+            classes,
+            num_points,
+            segmentation_downscale: 1,
+            description: description.into(),
+            sections: Vec::new(),
+        };
         Self { header, payload: Vec::new() }
+    }
+
+    /// Sets the SegNet input downscale factor (see [`Header::segmentation_downscale`]).
+    pub fn segmentation_downscale(mut self, factor: usize) -> Self {
+        self.header.segmentation_downscale = factor.max(1);
+        self
     }
 
     /// Adds (or replaces nothing: names must be unique) a section.

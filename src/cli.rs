@@ -69,6 +69,102 @@ enum Command {
     InitBundle(InitBundleArgs),
     /// Render synthetic BOP-format training scenes from object models.
     Render(RenderArgs),
+    /// Train a network of a bundle (`pose` = PoseNet, `seg` = SegNet) on BOP scenes; resumes
+    /// from the run folder's checkpoint.
+    Train(TrainArgs),
+}
+
+#[derive(clap::Args)]
+struct TrainArgs {
+    /// `pose` or `seg`.
+    network: String,
+    /// Run folder (checkpoints, log.csv, loss.png, bundle.mfb).
+    #[arg(long)]
+    out: PathBuf,
+    /// JSON config (fields of the training config; flags below override it).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// BOP scene or split folders.
+    #[arg(long, num_args = 1..)]
+    data: Vec<PathBuf>,
+    /// BOP models folder (PoseNet: model points of the loss).
+    #[arg(long)]
+    objects: Option<PathBuf>,
+    /// Bundle to start from.
+    #[arg(long)]
+    init: Option<PathBuf>,
+    #[arg(long)]
+    epochs: Option<usize>,
+    #[arg(long)]
+    lr: Option<f64>,
+    /// Cap on items per epoch.
+    #[arg(long)]
+    max_items: Option<usize>,
+    #[arg(long)]
+    seed: Option<u64>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn train_command(a: &TrainArgs) -> Result<serde_json::Value> {
+    fn load<T: serde::de::DeserializeOwned + Default>(p: &Option<PathBuf>) -> Result<T> {
+        match p {
+            Some(p) => serde_json::from_str(&read_text(p)?).map_err(|e| Error::InvalidArgument(format!("{}: {e}", p.display()))),
+            None => Ok(T::default()),
+        }
+    }
+    let state = match a.network.as_str() {
+        "pose" => {
+            let mut c: crate::train::pose::PoseTrainConfig = load(&a.config)?;
+            if !a.data.is_empty() {
+                c.data = a.data.clone();
+            }
+            if let Some(v) = &a.objects {
+                c.objects = v.clone();
+            }
+            if let Some(v) = &a.init {
+                c.init = v.clone();
+            }
+            if let Some(v) = a.epochs {
+                c.epochs = v;
+            }
+            if let Some(v) = a.lr {
+                c.lr = v;
+            }
+            if let Some(v) = a.seed {
+                c.seed = v;
+            }
+            if a.max_items.is_some() {
+                c.max_items_per_epoch = a.max_items;
+            }
+            crate::train::pose::train_posenet(&c, &a.out, !a.quiet)?
+        }
+        "seg" => {
+            let mut c: crate::train::seg::SegTrainConfig = load(&a.config)?;
+            if !a.data.is_empty() {
+                c.data = a.data.clone();
+            }
+            if let Some(v) = &a.init {
+                c.init = v.clone();
+            }
+            if let Some(v) = a.epochs {
+                c.epochs = v;
+            }
+            if let Some(v) = a.lr {
+                c.lr = v;
+            }
+            if let Some(v) = a.seed {
+                c.seed = v;
+            }
+            if a.max_items.is_some() {
+                c.max_items_per_epoch = a.max_items;
+            }
+            crate::train::seg::train_segnet(&c, &a.out, !a.quiet)?
+        }
+        other => return Err(Error::InvalidArgument(format!("unknown network `{other}` (pose, seg)"))),
+    };
+    serde_json::to_value(&state).map_err(|e| Error::InvalidArgument(e.to_string()))
 }
 
 #[derive(clap::Args)]
@@ -224,7 +320,9 @@ fn init_bundle(args: &InitBundleArgs) -> Result<Vec<u8>> {
     let refiner = PoseRefineNet::new(&config.refiner, &device)?;
     let segnet = SegNet::new(&config.segnet, &device)?;
     let points = config.posenet.num_points;
+    let downscale = if args.preset == "lite" { 2 } else { 1 };
     let mut b = BundleBuilder::new(config, classes.clone(), points, format!("untrained {} networks", args.preset))
+        .segmentation_downscale(downscale)
         .section(SEGNET, &crate::weights::save_bytes(&segnet)?)?
         .section(POSENET, &crate::weights::save_bytes(&posenet)?)?
         .section(REFINER, &crate::weights::save_bytes(&refiner)?)?;
@@ -248,6 +346,7 @@ fn run() -> Result<()> {
             json!({ "bundle": args.out.display().to_string(), "bytes": bytes.len() })
         }
         Command::Render(args) => render_command(&args)?,
+        Command::Train(args) => train_command(&args)?,
         Command::Sample => {
             let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples");
             let dir = root.join("lmo-000003");

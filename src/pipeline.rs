@@ -28,9 +28,6 @@ use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::future::Future;
 
-/// SegNet needs input sides divisible by 2⁵ (five 2×2 pools).
-const SEGNET_STRIDE: usize = 32;
-
 /// Milliseconds since an arbitrary origin (monotonic natively; `performance.now()` in browsers).
 pub fn now_ms() -> f64 {
     #[cfg(target_arch = "wasm32")]
@@ -158,6 +155,7 @@ pub struct Estimator {
     segnet: Option<SegNet>,
     posenet: PoseNet,
     refiner: Option<PoseRefineNet>,
+    segmentation_downscale: usize,
 }
 
 impl Estimator {
@@ -178,7 +176,16 @@ impl Estimator {
         if h.num_points == 0 {
             return Err(Error::InvalidWeights("bundle declares 0 points per cloud".into()));
         }
-        Ok(Self { device, config, classes: h.classes.clone(), num_points: h.num_points, segnet, posenet, refiner })
+        Ok(Self {
+            device,
+            config,
+            classes: h.classes.clone(),
+            num_points: h.num_points,
+            segnet,
+            posenet,
+            refiner,
+            segmentation_downscale: h.segmentation_downscale.max(1),
+        })
     }
 
     /// Builds an estimator from networks already in memory (tests, training).
@@ -194,7 +201,7 @@ impl Estimator {
         if classes.len() != posenet.num_objects || num_points == 0 {
             return Err(Error::InvalidArgument("class table and PoseNet disagree, or no points".into()));
         }
-        Ok(Self { device, config, classes, num_points, segnet, posenet, refiner })
+        Ok(Self { device, config, classes, num_points, segnet, posenet, refiner, segmentation_downscale: 1 })
     }
 
     pub fn classes(&self) -> &[ClassInfo] {
@@ -342,6 +349,36 @@ fn fit_box(b: BBox, h: usize, w: usize) -> Result<BBox> {
     }
 }
 
+/// Downscales interleaved RGB by an integer `factor` (box filter) and labels by picking the
+/// centre-most sample of each block; then pads both to multiples of 32 (black / background),
+/// as SegNet's five 2×2 pools need.
+pub fn segnet_input(rgb: &[u8], labels: &[u8], w: usize, h: usize, factor: usize) -> (Vec<u8>, Vec<u8>, usize, usize) {
+    let f = factor.max(1);
+    let (sw, sh) = (w / f, h / f);
+    let (pw, ph) = (sw.div_ceil(32) * 32, sh.div_ceil(32) * 32);
+    let mut out_rgb = vec![0u8; pw * ph * 3];
+    let mut out_lab = vec![0u8; pw * ph];
+    for r in 0..sh {
+        for c in 0..sw {
+            let mut acc = [0u32; 3];
+            for dr in 0..f {
+                for dc in 0..f {
+                    let i = ((r * f + dr) * w + c * f + dc) * 3;
+                    for k in 0..3 {
+                        acc[k] += rgb[i + k] as u32;
+                    }
+                }
+            }
+            let n = (f * f) as u32;
+            for k in 0..3 {
+                out_rgb[(r * pw + c) * 3 + k] = ((acc[k] + n / 2) / n) as u8;
+            }
+            out_lab[r * pw + c] = labels[(r * f + f / 2) * w + c * f + f / 2];
+        }
+    }
+    (out_rgb, out_lab, pw, ph)
+}
+
 /// The bundle's SegNet as a segmentation stage: one class map per frame, one mask per class.
 pub struct SegNetSegmenter<'a> {
     estimator: &'a Estimator,
@@ -351,20 +388,29 @@ pub struct SegNetSegmenter<'a> {
 impl Segmenter for SegNetSegmenter<'_> {
     async fn segment<'a>(&'a self, frame: &'a RgbdFrame) -> Result<Vec<ObjectMask>> {
         let (w, h) = (frame.width() as usize, frame.height() as usize);
-        // Pad bottom/right with black to a multiple of 32; crop the labels back.
-        let (ph, pw) = (h.div_ceil(SEGNET_STRIDE) * SEGNET_STRIDE, w.div_ceil(SEGNET_STRIDE) * SEGNET_STRIDE);
-        let mut rgb = vec![0u8; ph * pw * 3];
-        for r in 0..h {
-            rgb[r * pw * 3..r * pw * 3 + w * 3].copy_from_slice(&frame.rgb().data[r * w * 3..(r + 1) * w * 3]);
+        let f = self.estimator.segmentation_downscale;
+        if w < f * 32 || h < f * 32 {
+            return Err(Error::SizeMismatch(format!("frame {w}×{h} is too small to segment (≥ {} pixels per side)", f * 32)));
         }
+        let (rgb, _, pw, ph) = segnet_input(&frame.rgb().data, &vec![0u8; w * h], w, h, f);
         let planes = normalize_rgb(&rgb, ph * pw).ok_or_else(|| Error::SizeMismatch("frame buffer".into()))?;
         let x = image_tensor(planes, 3, ph, pw, &self.estimator.device)?;
-        let labels = SegNet::labels(self.segnet.forward(x)?);
-        let data = labels
+        let small = SegNet::labels(self.segnet.forward(x)?);
+        let data = small
             .into_data_async()
             .await
             .map_err(|e| Error::Backend(format!("reading back SegNet labels: {e:?}")))?;
-        let labels: Vec<i64> = data.try_into_vec_as::<i64>().map_err(|e| Error::Backend(format!("SegNet labels: {e:?}")))?;
+        let small: Vec<i64> = data.try_into_vec_as::<i64>().map_err(|e| Error::Backend(format!("SegNet labels: {e:?}")))?;
+        // Nearest upsampling back to the frame (pixels past the last full block use the last one).
+        let (sw, sh) = (w / f, h / f);
+        let mut labels = vec![0i64; w * h];
+        for r in 0..h {
+            let sr = (r / f).min(sh - 1);
+            for c in 0..w {
+                labels[r * w + c] = small[sr * pw + (c / f).min(sw - 1)];
+            }
+        }
+        let pw = w;
         let mut masks = Vec::new();
         for (class, info) in self.estimator.classes.iter().enumerate() {
             let mut data = vec![0u8; w * h];

@@ -104,3 +104,34 @@ fn a_run_checkpoints_and_resumes() {
     assert_eq!((state.epoch, state.steps), (2, 6));
     assert_eq!(std::fs::read_to_string(out.join("log.csv")).unwrap().lines().count(), 1 + 12);
 }
+
+#[test]
+fn segnet_loss_falls_when_overfitting_one_frame() {
+    use maskedfusion::nn::SegNet;
+    use maskedfusion::pipeline::segnet_input;
+    use maskedfusion::train::seg::cross_entropy;
+    let device = Device::flex().autodiff();
+    let mut config = NetConfig::lite();
+    config.segnet.num_labels = 13;
+    let mut segnet = SegNet::new(&config.segnet, &device).unwrap();
+    let scene = BopScene::open(&shared().join("data/lmo-dev")).unwrap();
+    let id = scene.image_ids()[0];
+    let sample = scene.sample(id).unwrap();
+    let (w, h, raw) = scene.labels(id).unwrap().unwrap();
+    let labels: Vec<u8> = raw.iter().map(|&v| v as u8).collect();
+    let (rgb, lab, pw, ph) = segnet_input(&sample.rgb.data, &labels, w as usize, h as usize, 4);
+    assert_eq!((pw % 32, ph % 32), (0, 0));
+    assert!(lab.iter().any(|&l| l == 8), "the driller survives the downscale");
+    let planes = maskedfusion::nn::reference::normalize_rgb(&rgb, pw * ph).unwrap();
+    let target: Vec<i64> = lab.iter().map(|&l| l as i64).collect();
+    let mut optim = AdamConfig::new().init();
+    let mut losses = Vec::new();
+    for _ in 0..15 {
+        let x = Tensor::from_data(TensorData::new(planes.clone(), [1, 3, ph, pw]), &device);
+        let loss = cross_entropy(segnet.forward(x).unwrap(), &target);
+        losses.push(loss.clone().into_data().try_to_vec::<f32>().unwrap()[0]);
+        let grads = burn::optim::GradientsParams::from_grads(loss.backward(), &segnet);
+        segnet = optim.step(3e-3, segnet, grads);
+    }
+    assert!(losses[14] < 0.7 * losses[0], "{losses:?}");
+}

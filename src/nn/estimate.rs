@@ -56,7 +56,10 @@ pub struct Estimate {
 impl Estimate {
     /// The final pose: the last iteration's, or the PoseNet stage's without refinement.
     pub fn pose(&self) -> QuatPose {
-        self.iterations.last().map(|s| s.pose).unwrap_or(self.posenet_pose)
+        self.iterations
+            .last()
+            .map(|s| s.pose)
+            .unwrap_or(self.posenet_pose)
     }
 }
 
@@ -84,14 +87,23 @@ pub struct Refinement<'a> {
 }
 
 /// A planar `c×h×w` float buffer as a `[1, c, h, w]` tensor on `device`.
-pub fn image_tensor(planes: Vec<f32>, channels: usize, height: usize, width: usize, device: &Device) -> Result<Tensor<4>> {
+pub fn image_tensor(
+    planes: Vec<f32>,
+    channels: usize,
+    height: usize,
+    width: usize,
+    device: &Device,
+) -> Result<Tensor<4>> {
     if planes.len() != channels * height * width {
         return Err(Error::SizeMismatch(format!(
             "image buffer has {} values, expected {channels}×{height}×{width}",
             planes.len()
         )));
     }
-    Ok(Tensor::from_data(TensorData::new(planes, [1, channels, height, width]), device))
+    Ok(Tensor::from_data(
+        TensorData::new(planes, [1, channels, height, width]),
+        device,
+    ))
 }
 
 /// Validated device tensors of one crop.
@@ -106,7 +118,9 @@ fn prepare(posenet: &PoseNet, input: &EstimateInput<'_>) -> Result<Prepared> {
     let [b, _, h, w] = input.image.dims();
     let n = input.choose.len();
     if b != 1 {
-        return Err(Error::SizeMismatch(format!("estimate takes one crop (batch 1), got batch {b}")));
+        return Err(Error::SizeMismatch(format!(
+            "estimate takes one crop (batch 1), got batch {b}"
+        )));
     }
     if n == 0 || input.points.len() != 3 * n {
         return Err(Error::SizeMismatch(format!(
@@ -115,7 +129,9 @@ fn prepare(posenet: &PoseNet, input: &EstimateInput<'_>) -> Result<Prepared> {
         )));
     }
     if let Some(&bad) = input.choose.iter().find(|&&c| c < 0 || c as usize >= h * w) {
-        return Err(Error::InvalidArgument(format!("choose index {bad} outside the {h}×{w} crop")));
+        return Err(Error::InvalidArgument(format!(
+            "choose index {bad} outside the {h}×{w} crop"
+        )));
     }
     if input.obj >= posenet.num_objects {
         return Err(Error::InvalidArgument(format!(
@@ -124,7 +140,9 @@ fn prepare(posenet: &PoseNet, input: &EstimateInput<'_>) -> Result<Prepared> {
         )));
     }
     if let Some(bad) = input.points.iter().find(|v| !v.is_finite()) {
-        return Err(Error::InvalidArgument(format!("non-finite point coordinate {bad}")));
+        return Err(Error::InvalidArgument(format!(
+            "non-finite point coordinate {bad}"
+        )));
     }
     let device = input.image.device();
     Ok(Prepared {
@@ -141,16 +159,26 @@ fn backend_error(what: &str, e: impl std::fmt::Debug) -> Error {
 
 fn read<const D: usize>(what: &str, tensor: Tensor<D>) -> Result<Vec<f32>> {
     let data = tensor.try_into_data().map_err(|e| backend_error(what, e))?;
-    data.try_into_vec_as::<f32>().map_err(|e| backend_error(what, e))
+    data.try_into_vec_as::<f32>()
+        .map_err(|e| backend_error(what, e))
 }
 
 async fn read_async<const D: usize>(what: &str, tensor: Tensor<D>) -> Result<Vec<f32>> {
-    let data = tensor.into_data_async().await.map_err(|e| backend_error(what, e))?;
-    data.try_into_vec_as::<f32>().map_err(|e| backend_error(what, e))
+    let data = tensor
+        .into_data_async()
+        .await
+        .map_err(|e| backend_error(what, e))?;
+    data.try_into_vec_as::<f32>()
+        .map_err(|e| backend_error(what, e))
 }
 
 /// The most confident point and its pose (f32 arithmetic, as the reference's torch tensors).
-fn select_best(rotation: &[f32], translation: &[f32], confidence: &[f32], points: &[f32]) -> Result<(usize, f32, QuatPose)> {
+fn select_best(
+    rotation: &[f32],
+    translation: &[f32],
+    confidence: &[f32],
+    points: &[f32],
+) -> Result<(usize, f32, QuatPose)> {
     let mut best = 0;
     for (i, &c) in confidence.iter().enumerate() {
         // Strictly greater: the first maximum wins, as torch.max does.
@@ -158,15 +186,43 @@ fn select_best(rotation: &[f32], translation: &[f32], confidence: &[f32], points
             best = i;
         }
     }
-    let conf = *confidence.get(best).ok_or_else(|| Error::Backend("PoseNet returned no confidence".into()))?;
+    let conf = *confidence
+        .get(best)
+        .ok_or_else(|| Error::Backend("PoseNet returned no confidence".into()))?;
     if !conf.is_finite() || confidence.iter().any(|c| c.is_nan()) {
-        return Err(Error::Backend("PoseNet produced a non-finite confidence".into()));
+        return Err(Error::Backend(
+            "PoseNet produced a non-finite confidence".into(),
+        ));
     }
-    let r = &rotation[4 * best..4 * best + 4];
+    let (Some(r), Some(offset), Some(point)) = (
+        rotation.get(4 * best..4 * best + 4),
+        translation.get(3 * best..3 * best + 3),
+        points.get(3 * best..3 * best + 3),
+    ) else {
+        return Err(Error::Backend(
+            "PoseNet outputs disagree in length with the points".into(),
+        ));
+    };
     let norm = r.iter().map(|v| v * v).sum::<f32>().sqrt();
     let q = [r[0] / norm, r[1] / norm, r[2] / norm, r[3] / norm];
-    let t: [f32; 3] = std::array::from_fn(|j| points[3 * best + j] + translation[3 * best + j]);
-    Ok((best, conf, QuatPose { q: q.map(f64::from), t: t.map(f64::from) }))
+    let t = [
+        point[0] + offset[0],
+        point[1] + offset[1],
+        point[2] + offset[2],
+    ];
+    if q.iter().chain(&t).any(|v| !v.is_finite()) {
+        return Err(Error::Backend(
+            "PoseNet produced a degenerate or non-finite pose".into(),
+        ));
+    }
+    Ok((
+        best,
+        conf,
+        QuatPose {
+            q: q.map(f64::from),
+            t: t.map(f64::from),
+        },
+    ))
 }
 
 /// `(points − T) · R` with `T`, `R` the pose cast to f32 (the refiner's input).
@@ -186,13 +242,24 @@ fn to_object_frame(points: &[f32], pose: &QuatPose) -> Vec<f32> {
 /// `[R|t] · [R₂|t₂]` in f64 with `(R₂, t₂)` the normalised refiner output.
 fn compose(pose: &QuatPose, rq: &[f32], rt: &[f32]) -> Result<RefineStep> {
     if rq.len() != 4 || rt.len() != 3 {
-        return Err(Error::Backend(format!("refiner returned {} + {} values, expected 4 + 3", rq.len(), rt.len())));
+        return Err(Error::Backend(format!(
+            "refiner returned {} + {} values, expected 4 + 3",
+            rq.len(),
+            rt.len()
+        )));
     }
+    // A zero quaternion gives NaN here, caught below.
     let norm = rq.iter().map(|v| v * v).sum::<f32>().sqrt();
     let correction_q = [rq[0] / norm, rq[1] / norm, rq[2] / norm, rq[3] / norm];
     let correction_t = [rt[0], rt[1], rt[2]];
-    if correction_q.iter().chain(&correction_t).any(|v| !v.is_finite()) {
-        return Err(Error::Backend("the refiner produced a non-finite pose".into()));
+    if correction_q
+        .iter()
+        .chain(&correction_t)
+        .any(|v| !v.is_finite())
+    {
+        return Err(Error::Backend(
+            "the refiner produced a non-finite pose".into(),
+        ));
     }
     let r1 = quaternion_matrix(pose.q);
     let r2 = quaternion_matrix(correction_q.map(f64::from));
@@ -205,10 +272,22 @@ fn compose(pose: &QuatPose, rq: &[f32], rt: &[f32]) -> Result<RefineStep> {
         }
         t[i] = r1[i][0] * t2[0] + r1[i][1] * t2[1] + r1[i][2] * t2[2] + pose.t[i];
     }
-    Ok(RefineStep { new_points: Vec::new(), correction_q, correction_t, pose: QuatPose { q: quaternion_from_matrix(r), t } })
+    Ok(RefineStep {
+        new_points: Vec::new(),
+        correction_q,
+        correction_t,
+        pose: QuatPose {
+            q: quaternion_from_matrix(r),
+            t,
+        },
+    })
 }
 
-fn run_posenet(posenet: &PoseNet, input: &EstimateInput<'_>, prepared: &Prepared) -> Result<PoseNetOutput> {
+fn run_posenet(
+    posenet: &PoseNet,
+    input: &EstimateInput<'_>,
+    prepared: &Prepared,
+) -> Result<PoseNetOutput> {
     posenet.forward(
         input.image.clone(),
         input.mask.clone(),
@@ -223,17 +302,26 @@ fn points_tensor(values: &[f32], n: usize, device: &Device) -> Tensor<3> {
 }
 
 /// Runs PoseNet and `refinement` on one crop (synchronous readback: CPU backends).
-pub fn estimate(posenet: &PoseNet, refinement: Option<Refinement<'_>>, input: &EstimateInput<'_>) -> Result<Estimate> {
+pub fn estimate(
+    posenet: &PoseNet,
+    refinement: Option<Refinement<'_>>,
+    input: &EstimateInput<'_>,
+) -> Result<Estimate> {
     let prepared = prepare(posenet, input)?;
     let out = run_posenet(posenet, input, &prepared)?;
     let device = input.image.device();
     let rotation = read("PoseNet rotation", out.rotation)?;
     let translation = read("PoseNet translation", out.translation)?;
     let confidence = read("PoseNet confidence", out.confidence)?;
-    let (which_max, conf, mut pose) = select_best(&rotation, &translation, &confidence, input.points)?;
+    let (which_max, conf, mut pose) =
+        select_best(&rotation, &translation, &confidence, input.points)?;
     let posenet_pose = pose;
     let mut iterations = Vec::new();
-    if let Some(Refinement { refiner, iterations: k }) = refinement {
+    if let Some(Refinement {
+        refiner,
+        iterations: k,
+    }) = refinement
+    {
         for _ in 0..k {
             let new_points = to_object_frame(input.points, &pose);
             let correction = refiner.forward(
@@ -243,12 +331,20 @@ pub fn estimate(posenet: &PoseNet, refinement: Option<Refinement<'_>>, input: &E
             )?;
             let rq = read("refiner rotation", correction.rotation)?;
             let rt = read("refiner translation", correction.translation)?;
-            let step = RefineStep { new_points, ..compose(&pose, &rq, &rt)? };
+            let step = RefineStep {
+                new_points,
+                ..compose(&pose, &rq, &rt)?
+            };
             pose = step.pose;
             iterations.push(step);
         }
     }
-    Ok(Estimate { which_max, confidence: conf, posenet_pose, iterations })
+    Ok(Estimate {
+        which_max,
+        confidence: conf,
+        posenet_pose,
+        iterations,
+    })
 }
 
 /// [`estimate`] with asynchronous readback (required on WebGPU).
@@ -263,10 +359,15 @@ pub async fn estimate_async(
     let rotation = read_async("PoseNet rotation", out.rotation).await?;
     let translation = read_async("PoseNet translation", out.translation).await?;
     let confidence = read_async("PoseNet confidence", out.confidence).await?;
-    let (which_max, conf, mut pose) = select_best(&rotation, &translation, &confidence, input.points)?;
+    let (which_max, conf, mut pose) =
+        select_best(&rotation, &translation, &confidence, input.points)?;
     let posenet_pose = pose;
     let mut iterations = Vec::new();
-    if let Some(Refinement { refiner, iterations: k }) = refinement {
+    if let Some(Refinement {
+        refiner,
+        iterations: k,
+    }) = refinement
+    {
         for _ in 0..k {
             let new_points = to_object_frame(input.points, &pose);
             let correction = refiner.forward(
@@ -276,12 +377,20 @@ pub async fn estimate_async(
             )?;
             let rq = read_async("refiner rotation", correction.rotation).await?;
             let rt = read_async("refiner translation", correction.translation).await?;
-            let step = RefineStep { new_points, ..compose(&pose, &rq, &rt)? };
+            let step = RefineStep {
+                new_points,
+                ..compose(&pose, &rq, &rt)?
+            };
             pose = step.pose;
             iterations.push(step);
         }
     }
-    Ok(Estimate { which_max, confidence: conf, posenet_pose, iterations })
+    Ok(Estimate {
+        which_max,
+        confidence: conf,
+        posenet_pose,
+        iterations,
+    })
 }
 
 #[cfg(test)]
@@ -293,7 +402,8 @@ mod tests {
         let rotation = [1.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 0.0, 3.0, 0.0];
         let translation = [0.0; 9];
         let points = [0.0, 0.0, 0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
-        let (best, conf, pose) = select_best(&rotation, &translation, &[0.1, 0.7, 0.7], &points).unwrap();
+        let (best, conf, pose) =
+            select_best(&rotation, &translation, &[0.1, 0.7, 0.7], &points).unwrap();
         assert_eq!((best, conf), (1, 0.7));
         assert_eq!(pose.q, [0.0, 1.0, 0.0, 0.0]);
         assert_eq!(pose.t, [1.0, 2.0, 3.0]);
@@ -301,7 +411,10 @@ mod tests {
 
     #[test]
     fn identity_correction_keeps_the_pose_up_to_sign() {
-        let pose = QuatPose { q: [-0.5, 0.5, 0.5, 0.5], t: [0.1, 0.2, 0.3] };
+        let pose = QuatPose {
+            q: [-0.5, 0.5, 0.5, 0.5],
+            t: [0.1, 0.2, 0.3],
+        };
         let step = compose(&pose, &[2.0, 0.0, 0.0, 0.0], &[0.0, 0.0, 0.0]).unwrap();
         for (a, b) in step.pose.q.iter().zip([0.5, -0.5, -0.5, -0.5]) {
             assert!((a - b).abs() < 1e-12);

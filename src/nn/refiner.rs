@@ -64,7 +64,14 @@ impl PoseRefineNet {
         let objects = config.num_objects;
         let global = config.global[1];
         Ok(Self {
-            feat: PointFusion::new(config.embedding, config.geometry, config.colour, config.global, GlobalInput::Both, device),
+            feat: PointFusion::new(
+                config.embedding,
+                config.geometry,
+                config.colour,
+                config.global,
+                GlobalInput::Both,
+                device,
+            ),
             r: LinearHead::new(global, config.head, 4 * objects, device),
             t: LinearHead::new(global, config.head, 3 * objects, device),
             num_objects: objects,
@@ -75,7 +82,12 @@ impl PoseRefineNet {
     /// `points [b, n, 3]` (in the current estimate's object frame), `embedding [b, e, n]` (the
     /// PoseNet's), `obj [b]` → the pose correction. Shapes are checked; `obj` values are the
     /// caller's contract.
-    pub fn forward(&self, points: Tensor<3>, embedding: Tensor<3>, obj: Tensor<1, Int>) -> Result<RefinerOutput> {
+    pub fn forward(
+        &self,
+        points: Tensor<3>,
+        embedding: Tensor<3>,
+        obj: Tensor<1, Int>,
+    ) -> Result<RefinerOutput> {
         let [b, n, three] = points.dims();
         let [eb, e, en] = embedding.dims();
         let [ob] = obj.dims();

@@ -4,3 +4,4 @@ pub mod examples;
 pub mod loss;
 pub mod plot;
 pub mod pose;
+pub mod seg;

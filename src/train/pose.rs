@@ -158,12 +158,12 @@ pub fn pose_step(posenet: &PoseNet, ex: &PoseExample, w: f32, device: &Device) -
     let target = Tensor::from_data(TensorData::new(ex.target.clone(), [m, 3]), device);
     let confidence = out.confidence.clone();
     let (loss, dis) = posenet_loss(out.rotation, out.translation, out.confidence, points, model_points, target, w, ex.symmetric)?;
-    let loss_value = loss.clone().into_data().to_vec::<f32>().map_err(|e| Error::Backend(format!("{e:?}")))?[0];
+    let loss_value = loss.clone().into_data().try_to_vec::<f32>().map_err(|e| Error::Backend(format!("{e:?}")))?[0];
     if !loss_value.is_finite() {
         return Err(Error::Backend("training diverged: non-finite loss".into()));
     }
-    let c = confidence.detach().into_data().to_vec::<f32>().map_err(|e| Error::Backend(format!("{e:?}")))?;
-    let d = dis.detach().into_data().to_vec::<f32>().map_err(|e| Error::Backend(format!("{e:?}")))?;
+    let c = confidence.detach().into_data().try_to_vec::<f32>().map_err(|e| Error::Backend(format!("{e:?}")))?;
+    let d = dis.detach().into_data().try_to_vec::<f32>().map_err(|e| Error::Backend(format!("{e:?}")))?;
     let best = c.iter().enumerate().fold(0, |b, (i, &v)| if v > c[b] { i } else { b });
     let grads = GradientsParams::from_grads(loss.backward(), posenet);
     Ok((loss_value, d.get(best).copied().unwrap_or(f32::NAN), grads))
@@ -321,7 +321,8 @@ fn checkpoint(out: &Path, posenet: &PoseNet, optim: &burn::optim::ModuleOptimize
 pub fn replace_section(bundle: &[u8], name: &str, data: &[u8]) -> Result<Vec<u8>> {
     let b = Bundle::from_bytes(bundle)?;
     let h = &b.header;
-    let mut builder = BundleBuilder::new(h.config.clone(), h.classes.clone(), h.num_points, h.description.clone());
+    let mut builder = BundleBuilder::new(h.config.clone(), h.classes.clone(), h.num_points, h.description.clone())
+        .segmentation_downscale(h.segmentation_downscale);
     let mut replaced = false;
     for s in &h.sections {
         if s.name == name {

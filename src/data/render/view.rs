@@ -64,12 +64,32 @@ fn normalize(v: V3) -> V3 {
     if l > 0.0 { v.map(|x| x / l) } else { v }
 }
 
+/// `R·v + t` for every vertex (the matrix read once, not per vertex).
+fn transform_all(pose: &Pose, vertices: &[V3]) -> Vec<V3> {
+    let (r, t) = (&pose.rotation, pose.translation);
+    vertices.iter().map(|&v| { let p = mat_vec(r, v); [p[0] + t[0], p[1] + t[1], p[2] + t[2]] }).collect()
+}
+
+/// Bounding box `[u_min, u_max, v_min, v_max]` of the projected vertices; `None` when some
+/// vertex is in front of the near plane.
+fn screen_box(k: &Intrinsics, near: f64, verts: &[V3]) -> Option<[f64; 4]> {
+    let mut b = [f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY];
+    for p in verts {
+        if p[2] < near {
+            return None;
+        }
+        let (u, v) = (k.fx * p[0] / p[2] + k.cx, k.fy * p[1] / p[2] + k.cy);
+        b = [b[0].min(u), b[1].max(u), b[2].min(v), b[3].max(v)];
+    }
+    Some(b)
+}
+
 /// Draws `instances` (each a prepared model under a model → camera pose) into a fresh buffer:
 /// the geometry pass alone, with instance ids `1..`. Exposed for exactness tests.
 pub fn rasterize_poses(k: &Intrinsics, width: usize, height: usize, near: f64, instances: &[(&PreparedModel, Pose)]) -> GBuffer {
     let mut gb = GBuffer::new(width, height);
     for (i, (m, pose)) in instances.iter().enumerate() {
-        let verts: Vec<V3> = m.vertices.iter().map(|&v| pose.transform_point(v)).collect();
+        let verts = transform_all(pose, &m.vertices);
         raster::draw_mesh(&mut gb, k, near, (i + 1) as u16, &verts, &m.faces);
     }
     gb
@@ -79,26 +99,32 @@ pub fn rasterize_poses(k: &Intrinsics, width: usize, height: usize, near: f64, i
 pub fn render_view(models: &[PreparedModel], layout: &SceneLayout, view: &View, cfg: &RenderConfig, rng: &mut Rng) -> RenderedView {
     let (w, h) = (cfg.width as usize, cfg.height as usize);
     let k = cfg.intrinsics;
-    let t0 = std::time::Instant::now();
     let w2c = view.world_to_camera;
     let c2w = w2c.inverse();
-    // The ray through pixel centre i (integer coordinates, see `raster`).
-    let ray_at = |i: usize| -> V3 { [((i % w) as f64 - k.cx) / k.fx, ((i / w) as f64 - k.cy) / k.fy, 1.0] };
+    let c2w_apply = |p: V3| {
+        let q = mat_vec(&c2w.rotation, p);
+        [q[0] + c2w.translation[0], q[1] + c2w.translation[1], q[2] + c2w.translation[2]]
+    };
+    // The ray through pixel centre (x, y) (integer coordinates, see `raster`), from per-column
+    // and per-row tables; pixels are visited row-major with their index.
+    let ray_x: Vec<f64> = (0..w).map(|x| (x as f64 - k.cx) / k.fx).collect();
+    let ray_y: Vec<f64> = (0..h).map(|y| (y as f64 - k.cy) / k.fy).collect();
+    let pixels = || (0..h).flat_map(move |y| (0..w).map(move |x| (x, y))).enumerate();
 
     // Ground plane (z = 0 in the world) analytically per pixel: z = d / (n·ray).
     let mut gb = GBuffer::new(w, h);
     let plane_n = mat_vec(&w2c.rotation, [0.0, 0.0, 1.0]);
     let plane_d = dot(plane_n, w2c.translation);
     if let Some(table) = &layout.table {
-        for i in 0..w * h {
-            let ray = ray_at(i);
+        for (i, (x, y)) in pixels() {
+            let ray = [ray_x[x], ray_y[y], 1.0];
             let denom = dot(plane_n, ray);
             if denom == 0.0 {
                 continue;
             }
             let z = plane_d / denom;
             if z > cfg.near && z < cfg.far {
-                let pw = c2w.transform_point(ray.map(|r| r * z));
+                let pw = c2w_apply(ray.map(|r| r * z));
                 if (pw[0] - table.centre[0]).abs() <= table.half_size[0] && (pw[1] - table.centre[1]).abs() <= table.half_size[1] {
                     gb.depth[i] = z as f32;
                     gb.instance[i] = PLANE_INSTANCE;
@@ -107,7 +133,6 @@ pub fn render_view(models: &[PreparedModel], layout: &SceneLayout, view: &View, 
         }
     }
 
-    let t_plane = t0.elapsed().as_secs_f64();
     // Objects: per-instance camera-space vertices once, then the z-buffer and silhouettes.
     let canvas = [-(w as i64), 2 * w as i64 - 1, -(h as i64), 2 * h as i64 - 1];
     let mut cam_vertices: Vec<Vec<V3>> = Vec::with_capacity(layout.placements.len());
@@ -115,14 +140,13 @@ pub fn render_view(models: &[PreparedModel], layout: &SceneLayout, view: &View, 
     for (i, p) in layout.placements.iter().enumerate() {
         let m = &models[p.model];
         let pose = w2c.compose(&p.world_pose);
-        let verts: Vec<V3> = m.vertices.iter().map(|&v| pose.transform_point(v)).collect();
+        let verts = transform_all(&pose, &m.vertices);
         raster::draw_mesh(&mut gb, &k, cfg.near, (i + 1) as u16, &verts, &m.faces);
-        let (px_count_all, ext) = raster::silhouette(&k, cfg.near, &verts, &m.faces, canvas);
         instances.push(InstanceGt {
             obj_id: m.obj_id,
             pose,
-            px_count_all,
-            bbox_obj: ext.map(|e| BopBox::from_extremes(e[0], e[1], e[2], e[3])),
+            px_count_all: 0,
+            bbox_obj: None,
             px_count_visib: 0,
             px_count_valid: 0,
             bbox_visib: None,
@@ -130,8 +154,30 @@ pub fn render_view(models: &[PreparedModel], layout: &SceneLayout, view: &View, 
         });
         cam_vertices.push(verts);
     }
+    // The full silhouette needs its own coverage pass only when something could hide part of
+    // the object: another object's screen box overlaps it, or it leaves the image. (The plane
+    // never occludes: objects stand on it, on the camera's side.) Otherwise it equals the
+    // visible region, filled in below.
+    let boxes: Vec<Option<[f64; 4]>> = cam_vertices.iter().map(|v| screen_box(&k, cfg.near, v)).collect();
+    let alone: Vec<bool> = (0..boxes.len())
+        .map(|i| {
+            let Some(b) = boxes[i] else { return false };
+            let inside = b[0] >= 0.0 && b[2] >= 0.0 && b[1] <= (w - 1) as f64 && b[3] <= (h - 1) as f64;
+            inside
+                && boxes.iter().enumerate().all(|(j, o)| {
+                    j == i || o.is_some_and(|o| o[0] > b[1] + 1.0 || o[1] < b[0] - 1.0 || o[2] > b[3] + 1.0 || o[3] < b[2] - 1.0)
+                })
+        })
+        .collect();
+    for (i, g) in instances.iter_mut().enumerate() {
+        if !alone[i] {
+            let m = &models[layout.placements[i].model];
+            let (n, ext) = raster::silhouette(&k, cfg.near, &cam_vertices[i], &m.faces, canvas);
+            g.px_count_all = n;
+            g.bbox_obj = ext.map(|e| BopBox::from_extremes(e[0], e[1], e[2], e[3]));
+        }
+    }
 
-    let t_obj = t0.elapsed().as_secs_f64();
     // Shading: Gouraud (lit per vertex, interpolated with the pixel's barycentrics).
     let lights_cam: Vec<(V3, [f32; 3])> = view.lights.iter().map(|l| (w2c.transform_point(l.position), l.colour)).collect();
     let shaded: Vec<Vec<[f32; 3]>> = layout
@@ -158,7 +204,7 @@ pub fn render_view(models: &[PreparedModel], layout: &SceneLayout, view: &View, 
                         let l = normalize(sub(*lp, pc));
                         let nl = dot(n, l).max(0.0) as f32;
                         let hv = normalize([l[0] + v[0], l[1] + v[1], l[2] + v[2]]);
-                        let s = if nl > 0.0 { ks * (dot(n, hv).max(0.0) as f32).powf(shininess) } else { 0.0 };
+                        let s = if nl > 0.0 { ks * (dot(n, hv).max(0.0) as f32).powi(shininess as i32) } else { 0.0 };
                         for c in 0..3 {
                             diffuse[c] += lc[c] * nl;
                             spec[c] += lc[c] * s;
@@ -170,49 +216,50 @@ pub fn render_view(models: &[PreparedModel], layout: &SceneLayout, view: &View, 
         })
         .collect();
 
-    // Soft contact shadows on the plane: one blob per object and light, cast away from the light.
-    let blobs: Vec<([f64; 2], f64, usize)> = layout
-        .placements
+    // Soft contact shadows on the plane: per light, one blob per object cast away from it.
+    let blobs: Vec<Vec<([f64; 2], f64)>> = view
+        .lights
         .iter()
-        .flat_map(|p| {
-            view.lights.iter().enumerate().filter_map(move |(li, l)| {
-                let c = [p.centre[0], p.centre[1], p.height * 0.5];
-                let dz = l.position[2] - c[2];
-                (dz > 0.01).then(|| {
-                    let s = c[2] / dz;
-                    ([c[0] + (c[0] - l.position[0]) * s, c[1] + (c[1] - l.position[1]) * s], 0.7 * p.radius + 0.2 * p.height, li)
+        .map(|l| {
+            layout
+                .placements
+                .iter()
+                .filter_map(|p| {
+                    let c = [p.centre[0], p.centre[1], p.height * 0.5];
+                    let dz = l.position[2] - c[2];
+                    (dz > 0.01).then(|| {
+                        let s = c[2] / dz;
+                        ([c[0] + (c[0] - l.position[0]) * s, c[1] + (c[1] - l.position[1]) * s], 0.7 * p.radius + 0.2 * p.height)
+                    })
                 })
-            })
+                .collect()
         })
         .collect();
 
-    let t_shade = t0.elapsed().as_secs_f64();
     let mut rgb = vec![0u8; w * h * 3];
     let mut cos = vec![1.0f32; w * h];
     let mut depth_clean = vec![0.0f32; w * h];
     let mut labels = vec![0u16; w * h];
     let mut instance_map = vec![0u16; w * h];
     let to_u8 = |c: f32| (c.clamp(0.0, 1.0) * 255.0 + 0.5) as u8;
-    for i in 0..w * h {
+    for (i, (x, y)) in pixels() {
         let inst = gb.instance[i];
-        let ray = ray_at(i);
+        let ray = [ray_x[x], ray_y[y], 1.0];
         let colour = match inst {
-            NO_INSTANCE => view.background.sample((i % w) as f64, (i / w) as f64),
+            NO_INSTANCE => view.background.sample(x as f64, y as f64),
             PLANE_INSTANCE => {
                 let z = gb.depth[i] as f64;
                 let pc = ray.map(|r| r * z);
-                let pw = c2w.transform_point(pc);
+                let pw = c2w_apply(pc);
                 let albedo = layout.table.as_ref().map(|t| t.texture.sample(pw[0], pw[1])).unwrap_or([0.5; 3]);
                 let mut light = view.ambient;
                 for (li, (lp, lc)) in lights_cam.iter().enumerate() {
                     let nl = dot(plane_n, normalize(sub(*lp, pc))).max(0.0) as f32;
                     let mut vis = 1.0f32;
-                    for (c, r, bl) in &blobs {
-                        if *bl == li {
-                            let d2 = (pw[0] - c[0]).powi(2) + (pw[1] - c[1]).powi(2);
-                            if d2 < 9.0 * r * r {
-                                vis *= 1.0 - 0.6 * (-d2 / (r * r)).exp() as f32;
-                            }
+                    for (c, r) in &blobs[li] {
+                        let d2 = (pw[0] - c[0]).powi(2) + (pw[1] - c[1]).powi(2);
+                        if d2 < 9.0 * r * r {
+                            vis *= 1.0 - 0.6 * (-d2 / (r * r)).exp() as f32;
                         }
                     }
                     for c in 0..3 {
@@ -245,14 +292,11 @@ pub fn render_view(models: &[PreparedModel], layout: &SceneLayout, view: &View, 
         rgb[i * 3 + 2] = to_u8(colour[2]);
     }
 
-    let t_resolve = t0.elapsed().as_secs_f64();
     let depth = if cfg.depth_noise { sensor::noisy_depth(&depth_clean, &cos, w, h, &cfg.noise, rng) } else { depth_clean.clone() };
     if cfg.rgb_augment {
         sensor::augment_rgb(&mut rgb, w, h, 0.4, 3.0, rng);
     }
 
-    let t_sensor = t0.elapsed().as_secs_f64();
-    if std::env::var("MF_PROF").is_ok() { eprintln!("plane {:.1} obj {:.1} shade {:.1} resolve {:.1} sensor {:.1}", t_plane*1e3, (t_obj-t_plane)*1e3, (t_shade-t_obj)*1e3, (t_resolve-t_shade)*1e3, (t_sensor-t_resolve)*1e3); }
     // Visibility statistics from the instance map (bop_toolkit `calc_gt_info` semantics).
     let mut ext = vec![(i64::MAX, i64::MIN, i64::MAX, i64::MIN); instances.len()];
     for (i, &id) in instance_map.iter().enumerate() {
@@ -268,9 +312,13 @@ pub fn render_view(models: &[PreparedModel], layout: &SceneLayout, view: &View, 
             *e = (e.0.min(x), e.1.max(x), e.2.min(y), e.3.max(y));
         }
     }
-    for (g, e) in instances.iter_mut().zip(ext) {
+    for ((g, e), alone) in instances.iter_mut().zip(ext).zip(alone) {
         if g.px_count_visib > 0 {
             g.bbox_visib = Some(BopBox::from_extremes(e.0, e.1, e.2, e.3));
+        }
+        if alone {
+            g.px_count_all = g.px_count_visib;
+            g.bbox_obj = g.bbox_visib;
         }
         g.visib_fract = if g.px_count_all > 0 { (g.px_count_visib as f64 / g.px_count_all as f64).min(1.0) } else { 0.0 };
     }

@@ -1,0 +1,183 @@
+//! SegNet training: per-pixel cross-entropy against the label images of BOP scenes (pixel value
+//! = object id, mapped to the bundle's class labels; everything else is background 0), at the
+//! bundle's segmentation scale, with colour jitter. Same run-folder layout as PoseNet training
+//! (`segnet.bpk`, `optimizer.bpk`, `state.json`, `log.csv`, `loss.png`, `bundle.mfb`).
+
+use super::examples::{Augment, jitter_colours};
+use super::plot;
+use super::pose::{TrainState, find_scenes, replace_section};
+use crate::pipeline::segnet_input;
+use crate::bundle::{Bundle, SEGNET};
+use crate::data::bop::BopScene;
+use crate::data::progress::{Progress, format_duration};
+use crate::error::{Error, Result};
+use crate::nn::SegNet;
+use crate::nn::reference::normalize_rgb;
+use crate::preprocess::crop::SplitMix64;
+use crate::weights;
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsAccumulator, GradientsParams};
+use burn::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SegTrainConfig {
+    pub data: Vec<PathBuf>,
+    pub init: PathBuf,
+    pub epochs: usize,
+    pub lr: f64,
+    pub batch: usize,
+    pub seed: u64,
+    pub max_items_per_epoch: Option<usize>,
+    pub checkpoint_every: usize,
+    pub augment: Augment,
+}
+
+impl Default for SegTrainConfig {
+    fn default() -> Self {
+        Self {
+            data: Vec::new(),
+            init: PathBuf::new(),
+            epochs: 10,
+            lr: 1e-3,
+            batch: 4,
+            seed: 1,
+            max_items_per_epoch: None,
+            checkpoint_every: 100,
+            augment: Augment { noise_trans: 0.0, ..Augment::default() },
+        }
+    }
+}
+
+/// Mean cross-entropy of `logits [1, L, h, w]` against `labels` (`h·w` class indices).
+pub fn cross_entropy(logits: Tensor<4>, labels: &[i64]) -> Tensor<1> {
+    let [_, l, h, w] = logits.dims();
+    let device = logits.device();
+    let logp = crate::nn::ops::log_softmax(logits, 1).reshape([l, h * w]).swap_dims(0, 1); // [hw, L]
+    let idx = Tensor::<2, Int>::from_data(TensorData::new(labels.to_vec(), [h * w, 1]), &device);
+    logp.gather(1, idx).mean().neg()
+}
+
+pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Result<TrainState> {
+    let io = |p: &Path, e: std::io::Error| Error::Io(format!("{}: {e}", p.display()));
+    std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
+    std::fs::write(out.join("config.json"), serde_json::to_string_pretty(config).unwrap_or_default()).map_err(|e| io(out, e))?;
+    let init_bytes = std::fs::read(&config.init).map_err(|e| io(&config.init, e))?;
+    let bundle = Bundle::from_bytes(&init_bytes)?;
+    let header = bundle.header.clone();
+    let factor = header.segmentation_downscale.max(1);
+    let device = Device::flex().autodiff();
+    let mut state: TrainState = std::fs::read_to_string(out.join("state.json"))
+        .ok()
+        .and_then(|s| serde_json::from_str(&s).ok())
+        .unwrap_or_default();
+    let resume = out.join("segnet.bpk").is_file();
+    let bytes = if resume {
+        std::fs::read(out.join("segnet.bpk")).map_err(|e| io(out, e))?
+    } else {
+        bundle.section(SEGNET).ok_or_else(|| Error::InvalidWeights("init bundle has no SegNet".into()))?.to_vec()
+    };
+    let mut segnet = weights::load_bytes(SegNet::new(&header.config.segnet, &device)?, &bytes)?.train();
+    let mut optim = AdamConfig::new().init();
+    if resume && out.join("optimizer.bpk").is_file() {
+        let b = std::fs::read(out.join("optimizer.bpk")).map_err(|e| io(out, e))?;
+        optim = optim.from_bytes(burn::tensor::Bytes::from_bytes_vec(b)).map_err(|e| Error::InvalidWeights(format!("{e:?}")))?;
+    }
+    // Label value (object id in the images) → SegNet class.
+    let mut lut = [0u8; 256];
+    for c in &header.classes {
+        if c.obj_id < 256 && c.label < header.config.segnet.num_labels as u32 {
+            lut[c.obj_id as usize] = c.label as u8;
+        }
+    }
+    let scenes: Vec<BopScene> = find_scenes(&config.data)?.iter().map(|d| BopScene::open(d)).collect::<Result<_>>()?;
+    let items: Vec<(usize, u32)> = scenes.iter().enumerate().flat_map(|(s, sc)| sc.image_ids().into_iter().map(move |i| (s, i))).collect();
+    if items.is_empty() {
+        return Err(Error::InvalidArgument("no training images".into()));
+    }
+    let per_epoch = config.max_items_per_epoch.map_or(items.len(), |m| m.min(items.len()));
+    let mut log = std::fs::OpenOptions::new().create(true).append(true).open(out.join("log.csv")).map_err(|e| io(out, e))?;
+    if !resume {
+        writeln!(log, "epoch,step,loss,pixel_error,lr,seconds").map_err(|e| io(out, e))?;
+    }
+    let start = std::time::Instant::now();
+    let base = state.seconds;
+    let mut accum = GradientsAccumulator::<SegNet>::new();
+    let mut in_batch = 0;
+    while state.epoch < config.epochs {
+        let mut order = items.clone();
+        let mut rng = SplitMix64::new(config.seed ^ (state.epoch as u64 + 7).wrapping_mul(0xA24B_AED4_963E_E407));
+        for i in (1..order.len()).rev() {
+            let j = (rng.next_u64() % (i as u64 + 1)) as usize;
+            order.swap(i, j);
+        }
+        order.truncate(per_epoch);
+        let mut bar = Progress::new(&format!("segnet epoch {}/{}", state.epoch + 1, config.epochs), per_epoch as u64, progress);
+        bar.advance(state.position as u64);
+        while state.position < per_epoch {
+            let (s, image_id) = order[state.position];
+            let mut rng = SplitMix64::new(config.seed ^ ((state.epoch * per_epoch + state.position) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            state.position += 1;
+            bar.advance(1);
+            let sample = scenes[s].sample(image_id)?;
+            let Some((lw, lh, raw)) = scenes[s].labels(image_id)? else { continue };
+            let (w, h) = (sample.rgb.width as usize, sample.rgb.height as usize);
+            if (lw as usize, lh as usize) != (w, h) {
+                continue;
+            }
+            let labels: Vec<u8> = raw.iter().map(|&v| if v < 256 { lut[v as usize] } else { 0 }).collect();
+            let mut rgb = sample.rgb.data.clone();
+            jitter_colours(&mut rgb, &config.augment, &mut rng);
+            let (rgb, labels, pw, ph) = segnet_input(&rgb, &labels, w, h, factor);
+            let planes = normalize_rgb(&rgb, pw * ph).ok_or_else(|| Error::SizeMismatch("image".into()))?;
+            let x = Tensor::from_data(TensorData::new(planes, [1, 3, ph, pw]), &device);
+            let logits = segnet.forward(x)?;
+            let target: Vec<i64> = labels.iter().map(|&l| l as i64).collect();
+            let predicted = SegNet::labels(logits.clone().detach()).into_data().try_to_vec::<i64>().unwrap_or_default();
+            let err = predicted.iter().zip(&target).filter(|(a, b)| a != b).count() as f64 / target.len().max(1) as f64;
+            let loss = cross_entropy(logits, &target);
+            let value = loss.clone().into_data().try_to_vec::<f32>().map_err(|e| Error::Backend(format!("{e:?}")))?[0];
+            if !value.is_finite() {
+                return Err(Error::Backend("training diverged: non-finite loss".into()));
+            }
+            accum.accumulate(&segnet, GradientsParams::from_grads(loss.backward(), &segnet));
+            in_batch += 1;
+            if in_batch == config.batch {
+                segnet = optim.step(config.lr, segnet, accum.grads());
+                in_batch = 0;
+                state.steps += 1;
+            }
+            let seconds = base + start.elapsed().as_secs_f64();
+            writeln!(log, "{},{},{value:.6},{err:.6},{},{seconds:.1}", state.epoch, state.steps, config.lr).map_err(|e| io(out, e))?;
+            if state.position % config.checkpoint_every == 0 {
+                state.seconds = seconds;
+                save(out, &segnet, &optim, &state, &init_bytes)?;
+            }
+        }
+        state.epoch += 1;
+        state.position = 0;
+        state.seconds = base + start.elapsed().as_secs_f64();
+        save(out, &segnet, &optim, &state, &init_bytes)?;
+        if progress {
+            eprintln!("segnet epoch {} done, total {}", state.epoch, format_duration(state.seconds));
+        }
+    }
+    Ok(state)
+}
+
+fn save(out: &Path, segnet: &SegNet, optim: &burn::optim::ModuleOptimizer, state: &TrainState, init: &[u8]) -> Result<()> {
+    let bytes = weights::save_bytes(&segnet.valid())?;
+    let write = |name: &str, data: &[u8]| -> Result<()> {
+        let tmp = out.join(format!("{name}.tmp"));
+        std::fs::write(&tmp, data).map_err(|e| Error::Io(format!("{}: {e}", tmp.display())))?;
+        std::fs::rename(&tmp, out.join(name)).map_err(|e| Error::Io(e.to_string()))
+    };
+    write("segnet.bpk", &bytes)?;
+    write("optimizer.bpk", &optim.into_bytes().map_err(|e| Error::InvalidWeights(format!("{e:?}")))?)?;
+    write("state.json", serde_json::to_string_pretty(state).unwrap_or_default().as_bytes())?;
+    write("bundle.mfb", &replace_section(init, SEGNET, &bytes)?)?;
+    plot::loss_curve(&out.join("log.csv"), &out.join("loss.png"))
+}
