@@ -72,6 +72,75 @@ enum Command {
     /// Train a network of a bundle (`pose` = PoseNet, `seg` = SegNet) on BOP scenes; resumes
     /// from the run folder's checkpoint.
     Train(TrainArgs),
+    /// Evaluate a model on annotated BOP scenes: the paper's per-object tables.
+    Eval(EvalArgs),
+}
+
+#[derive(clap::Args)]
+struct EvalArgs {
+    /// A BOP scene, split or dataset folder (the format is detected from `scene_gt.json`).
+    #[arg(long)]
+    dataset: PathBuf,
+    /// `gt` (annotated masks) or `pipeline` (SegNet).
+    #[arg(long, default_value = "gt")]
+    masks: String,
+    /// Model bundle.
+    #[arg(long)]
+    model: PathBuf,
+    /// BOP models folder (default: the nearest `models/` folder at or above the dataset).
+    #[arg(long)]
+    objects: Option<PathBuf>,
+    #[arg(long, default_value_t = 2)]
+    refine: usize,
+    #[arg(long)]
+    max_frames: Option<usize>,
+    #[arg(long)]
+    json: Option<PathBuf>,
+    #[arg(long)]
+    markdown: Option<PathBuf>,
+    /// Accuracy–threshold curve (ADD-S, 0–10 cm) PNG.
+    #[arg(long)]
+    curve: Option<PathBuf>,
+}
+
+fn eval_command(a: &EvalArgs) -> Result<serde_json::Value> {
+    use crate::eval::{EvalOptions, MaskSource, evaluate};
+    let masks = match a.masks.as_str() {
+        "gt" => MaskSource::Gt,
+        "pipeline" => MaskSource::Pipeline,
+        other => return Err(Error::InvalidArgument(format!("--masks must be gt or pipeline, got `{other}`"))),
+    };
+    let objects = match &a.objects {
+        Some(o) => o.clone(),
+        None => a
+            .dataset
+            .ancestors()
+            .map(|d| d.join("models"))
+            .find(|d| d.join("models_info.json").is_file())
+            .ok_or_else(|| Error::InvalidArgument("no models/ folder found above the dataset: pass --objects".into()))?,
+    };
+    let bundle = crate::bundle::Bundle::from_bytes(&read(&a.model)?)?;
+    let estimator = crate::pipeline::Estimator::from_bundle(&bundle, burn::prelude::Device::flex())?;
+    let options = EvalOptions {
+        masks,
+        estimate: crate::pipeline::EstimateOptions { refine_iterations: a.refine, ..Default::default() },
+        max_frames: a.max_frames,
+        ..Default::default()
+    };
+    let report = evaluate(&estimator, &a.dataset, &objects, &options)?;
+    let md = report.markdown();
+    eprintln!("{md}");
+    if let Some(p) = &a.markdown {
+        std::fs::write(p, &md).map_err(|e| Error::Io(format!("{}: {e}", p.display())))?;
+    }
+    if let Some(p) = &a.curve {
+        report.curve_png(p)?;
+    }
+    let v = serde_json::to_value(&report).map_err(|e| Error::InvalidArgument(e.to_string()))?;
+    if let Some(p) = &a.json {
+        std::fs::write(p, serde_json::to_string_pretty(&v).unwrap_or_default()).map_err(|e| Error::Io(format!("{}: {e}", p.display())))?;
+    }
+    Ok(v)
 }
 
 #[derive(clap::Args)]
@@ -347,6 +416,7 @@ fn run() -> Result<()> {
         }
         Command::Render(args) => render_command(&args)?,
         Command::Train(args) => train_command(&args)?,
+        Command::Eval(args) => eval_command(&args)?,
         Command::Sample => {
             let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples");
             let dir = root.join("lmo-000003");
@@ -419,6 +489,12 @@ struct RenderArgs {
     /// No depth noise and no RGB augmentation (exact depth).
     #[arg(long)]
     clean: bool,
+    /// Exact depth (no sensor noise model) but augmented RGB.
+    #[arg(long)]
+    no_depth_noise: bool,
+    /// No blur or pixel noise on RGB.
+    #[arg(long)]
+    no_rgb_augment: bool,
     /// No table: only the objects have depth (like lmo-dev).
     #[arg(long)]
     no_plane: bool,
@@ -443,6 +519,8 @@ fn render_command(a: &RenderArgs) -> Result<serde_json::Value> {
         split: a.split.clone(),
         objects_per_image: (a.min_objects, a.max_objects),
         ground_plane: !a.no_plane,
+        depth_noise: !a.no_depth_noise,
+        rgb_augment: !a.no_rgb_augment,
         threads: a.threads,
         ..RenderConfig::default()
     };

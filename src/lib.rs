@@ -15,6 +15,8 @@ pub mod cli;
 #[cfg(all(feature = "native", not(target_arch = "wasm32")))]
 pub mod data;
 pub mod error;
+#[cfg(all(feature = "native", not(target_arch = "wasm32")))]
+pub mod eval;
 pub mod frame;
 pub mod mesh;
 pub mod metrics;

@@ -1,0 +1,294 @@
+//! Evaluation on annotated scenes, the rows of the paper's tables: per object ADD(-S) < 0.1·d
+//! (LineMOD), ADD-S AUC to 0.1 m and ADD-S < 2 cm (YCB-Video), the mean error, and the time per
+//! stage; with ground-truth masks (pose stage alone) or the pipeline's own segmentation.
+//!
+//! Metric conventions: for LineMOD success, symmetric objects use ADD-S as the released
+//! `eval_linemod.py` computes it (estimate → nearest ground-truth point), others ADD. The
+//! YCB-style AUC and < 2 cm use ADD-S as YCB's `adi` (ground truth → nearest estimate point) for
+//! every object, as PoseCNN's toolbox does. An object the pipeline misses counts as a failure at
+//! every threshold (distance +∞).
+
+use crate::data::bop::BopScene;
+use crate::data::models::load_models;
+use crate::error::{Error, Result};
+use crate::metrics;
+use crate::pipeline::{EstimateOptions, Estimator, ObjectMask, ProvidedMasks};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Where the masks come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MaskSource {
+    /// The annotated visible masks (pose stage alone, as the paper's LineMOD table).
+    Gt,
+    /// The pipeline's SegNet.
+    Pipeline,
+}
+
+/// One row of the table (an object, or `all`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Row {
+    pub name: String,
+    pub obj_id: Option<u32>,
+    pub count: usize,
+    /// Fraction with ADD(-S) < 0.1·diameter.
+    pub add_01d: f64,
+    /// ADD-S AUC, thresholds 0..0.1 m.
+    pub auc_adds: f64,
+    /// Fraction with ADD-S < 0.02 m.
+    pub lt_2cm: f64,
+    /// Mean ADD(-S) over the detected instances, metres.
+    pub mean_err_m: f64,
+    /// Instances the pipeline produced no pose for.
+    pub missed: usize,
+}
+
+/// The whole evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    pub dataset: String,
+    pub masks: MaskSource,
+    pub frames: usize,
+    pub objects: Vec<Row>,
+    pub overall: Row,
+    /// Mean milliseconds per frame of each stage.
+    pub ms: BTreeMap<String, f64>,
+    /// ADD-S accuracy at 0, 1, …, 100 mm (all objects).
+    pub curve_mm: Vec<f64>,
+}
+
+#[derive(Default)]
+struct Acc {
+    add_pass: Vec<bool>,
+    adds: Vec<f64>,
+    err: Vec<f64>,
+    missed: usize,
+}
+
+impl Acc {
+    fn row(&self, name: String, obj_id: Option<u32>) -> Row {
+        let n = self.add_pass.len();
+        let pass = self.add_pass.iter().filter(|&&p| p).count();
+        let finite: Vec<f64> = self.err.iter().copied().filter(|e| e.is_finite()).collect();
+        Row {
+            name,
+            obj_id,
+            count: n,
+            add_01d: if n > 0 { pass as f64 / n as f64 } else { 0.0 },
+            auc_adds: metrics::vocap_auc(&self.adds, metrics::YCB_AUC_MAX),
+            lt_2cm: metrics::fraction_below(&self.adds, metrics::YCB_LT_THRESHOLD),
+            mean_err_m: if finite.is_empty() { f64::NAN } else { finite.iter().sum::<f64>() / finite.len() as f64 },
+            missed: self.missed,
+        }
+    }
+}
+
+/// Options of an evaluation run.
+#[derive(Debug, Clone)]
+pub struct EvalOptions {
+    pub masks: MaskSource,
+    pub estimate: EstimateOptions,
+    /// Instances less visible than this are not evaluated (LM-O convention: 0.1).
+    pub min_visib: f64,
+    /// Model points used by the metrics (evenly strided vertices).
+    pub model_points: usize,
+    /// Evaluate at most this many frames (all when `None`).
+    pub max_frames: Option<usize>,
+}
+
+impl Default for EvalOptions {
+    fn default() -> Self {
+        Self { masks: MaskSource::Gt, estimate: EstimateOptions::default(), min_visib: 0.1, model_points: 1000, max_frames: None }
+    }
+}
+
+/// Evaluates `estimator` on the BOP scenes under `dataset`, with models from `objects`.
+pub fn evaluate(estimator: &Estimator, dataset: &Path, objects: &Path, options: &EvalOptions) -> Result<Report> {
+    let scenes = crate::train::pose::find_scenes(&[dataset.to_path_buf()])?;
+    let classes = estimator.classes().to_vec();
+    let ids: Vec<u32> = classes.iter().map(|c| c.obj_id).collect();
+    let models = load_models(objects, Some(&ids))?;
+    let points: Vec<Vec<[f64; 3]>> = ids
+        .iter()
+        .map(|id| {
+            models.iter().find(|m| m.obj_id == *id).map(|m| m.mesh.subsample(options.model_points).iter().map(|p| p.map(f64::from)).collect()).unwrap_or_default()
+        })
+        .collect();
+    let mut per: Vec<Acc> = (0..classes.len()).map(|_| Acc::default()).collect();
+    let mut ms: BTreeMap<String, f64> = BTreeMap::new();
+    let mut frames = 0usize;
+    'scenes: for dir in &scenes {
+        let scene = BopScene::open(dir)?;
+        for image_id in scene.image_ids() {
+            if options.max_frames.is_some_and(|m| frames >= m) {
+                break 'scenes;
+            }
+            let sample = scene.sample(image_id)?;
+            let frame = sample.frame()?;
+            let wanted: Vec<_> = sample
+                .objects
+                .iter()
+                .filter(|o| o.visib_fract.unwrap_or(1.0) >= options.min_visib && o.mask.count() > 0)
+                .filter_map(|o| ids.iter().position(|&id| id == o.obj_id).map(|c| (c, o)))
+                .collect();
+            if wanted.is_empty() {
+                continue;
+            }
+            frames += 1;
+            let result = match options.masks {
+                MaskSource::Gt => {
+                    let masks = wanted.iter().map(|(c, o)| ObjectMask { class: *c, mask: o.mask.clone() }).collect();
+                    estimator.estimate_poses_blocking(&frame, &ProvidedMasks(masks), &options.estimate)?
+                }
+                MaskSource::Pipeline => {
+                    let seg = estimator.segmenter()?;
+                    estimator.estimate_poses_blocking(&frame, &seg, &options.estimate)?
+                }
+            };
+            *ms.entry("segmentation".into()).or_default() += result.segmentation_ms;
+            *ms.entry("total".into()).or_default() += result.total_ms;
+            for o in &result.objects {
+                *ms.entry("preprocess".into()).or_default() += o.timings.preprocess_ms;
+                *ms.entry("pose".into()).or_default() += o.timings.pose_ms;
+            }
+            for (c, gt) in &wanted {
+                let acc = &mut per[*c];
+                let pts = &points[*c];
+                let est = result.objects.iter().find(|o| o.class_index == *c);
+                match est {
+                    Some(e) => {
+                        let symmetric = classes[*c].symmetric;
+                        let lm = if symmetric { metrics::adds_est2gt(pts, &gt.pose, &e.pose)?.0 } else { metrics::add(pts, &gt.pose, &e.pose)? };
+                        acc.add_pass.push(metrics::linemod_pass(lm, classes[*c].diameter));
+                        acc.adds.push(metrics::adds(pts, &gt.pose, &e.pose)?);
+                        acc.err.push(lm);
+                    }
+                    None => {
+                        acc.add_pass.push(false);
+                        acc.adds.push(f64::INFINITY);
+                        acc.err.push(f64::INFINITY);
+                        acc.missed += 1;
+                    }
+                }
+            }
+        }
+    }
+    if frames == 0 {
+        return Err(Error::InvalidArgument(format!("{}: no frame with an object of the model's classes", dataset.display())));
+    }
+    for v in ms.values_mut() {
+        *v /= frames as f64;
+    }
+    let mut all = Acc::default();
+    let mut rows = Vec::new();
+    for (c, acc) in per.iter().enumerate() {
+        if acc.add_pass.is_empty() {
+            continue;
+        }
+        rows.push(acc.row(classes[c].name.clone(), Some(classes[c].obj_id)));
+        all.add_pass.extend(&acc.add_pass);
+        all.adds.extend(&acc.adds);
+        all.err.extend(&acc.err);
+        all.missed += acc.missed;
+    }
+    let curve_mm = (0..=100).map(|mm| metrics::fraction_below(&all.adds, mm as f64 / 1000.0 + 1e-12)).collect();
+    Ok(Report {
+        dataset: dataset.display().to_string(),
+        masks: options.masks,
+        frames,
+        objects: rows,
+        overall: all.row("all".into(), None),
+        ms,
+        curve_mm,
+    })
+}
+
+impl Report {
+    /// The table as Markdown (the paper's columns).
+    pub fn markdown(&self) -> String {
+        let mut s = format!(
+            "Dataset `{}`, masks: {}, {} frames.\n\n| object | n | ADD(-S) < 0.1d | ADD-S AUC (10 cm) | ADD-S < 2 cm | mean error (mm) | missed |\n|---|---:|---:|---:|---:|---:|---:|\n",
+            self.dataset,
+            match self.masks {
+                MaskSource::Gt => "ground truth",
+                MaskSource::Pipeline => "pipeline (SegNet)",
+            },
+            self.frames
+        );
+        for r in self.objects.iter().chain(std::iter::once(&self.overall)) {
+            s += &format!(
+                "| {} | {} | {:.1} % | {:.1} % | {:.1} % | {:.1} | {} |\n",
+                r.name,
+                r.count,
+                100.0 * r.add_01d,
+                100.0 * r.auc_adds,
+                100.0 * r.lt_2cm,
+                1000.0 * r.mean_err_m,
+                r.missed
+            );
+        }
+        s += "\nMean time per frame: ";
+        s += &self.ms.iter().map(|(k, v)| format!("{k} {v:.0} ms")).collect::<Vec<_>>().join(", ");
+        s += "\n";
+        s
+    }
+
+    /// The accuracy–threshold curve (ADD-S, 0–100 mm) as a PNG.
+    pub fn curve_png(&self, path: &Path) -> Result<()> {
+        let (w, h, m) = (480u32, 320u32, 30u32);
+        let mut img = image::RgbImage::from_pixel(w, h, image::Rgb([255, 255, 255]));
+        for x in m..w - m {
+            img.put_pixel(x, h - m, image::Rgb([0, 0, 0]));
+        }
+        for y in m..h - m {
+            img.put_pixel(m, y, image::Rgb([0, 0, 0]));
+        }
+        // 2 cm and 10 % grid ticks.
+        for k in 1..10 {
+            let y = h - m - (h - 2 * m) * k / 10;
+            for x in (m..w - m).step_by(4) {
+                img.put_pixel(x, y, image::Rgb([210, 210, 210]));
+            }
+        }
+        let pts: Vec<(f32, f32)> = self
+            .curve_mm
+            .iter()
+            .enumerate()
+            .map(|(i, &a)| (m as f32 + (w - 2 * m) as f32 * i as f32 / 100.0, (h - m) as f32 - (h - 2 * m) as f32 * a as f32))
+            .collect();
+        for p in pts.windows(2) {
+            let n = 20;
+            for i in 0..=n {
+                let t = i as f32 / n as f32;
+                let (x, y) = (p[0].0 + (p[1].0 - p[0].0) * t, p[0].1 + (p[1].1 - p[0].1) * t);
+                for dy in 0..2 {
+                    let yy = (y as u32 + dy).min(h - 1);
+                    img.put_pixel((x as u32).min(w - 1), yy, image::Rgb([31, 119, 180]));
+                }
+            }
+        }
+        img.save(path).map_err(|e| Error::Io(format!("{}: {e}", path.display())))
+    }
+}
+
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rows_count_misses_as_failures() {
+        let acc = Acc { add_pass: vec![true, false, false, true], adds: vec![0.0, 0.01, f64::INFINITY, 0.03], err: vec![0.001, 0.05, f64::INFINITY, 0.002], missed: 1 };
+        let r = acc.row("x".into(), Some(1));
+        assert_eq!((r.count, r.missed), (4, 1));
+        assert!((r.add_01d - 0.5).abs() < 1e-12);
+        assert!((r.lt_2cm - 0.5).abs() < 1e-12);
+        assert!((r.mean_err_m - (0.053 / 3.0)).abs() < 1e-12);
+        // AUC: same as the metric on the raw distances (∞ = failure).
+        assert!((r.auc_adds - metrics::vocap_auc(&[0.0, 0.01, f64::INFINITY, 0.03], 0.1)).abs() < 1e-12);
+        let report = Report { dataset: "d".into(), masks: MaskSource::Gt, frames: 1, objects: vec![r.clone()], overall: r, ms: BTreeMap::new(), curve_mm: vec![0.0; 101] };
+        assert!(report.markdown().contains("| x | 4 | 50.0 % |"));
+    }
+}
