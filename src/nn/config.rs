@@ -130,17 +130,11 @@ impl CnnConfig {
     /// Checks that every width is positive.
     pub fn validate(&self) -> Result<()> {
         let widths = [self.in_channels, self.bottleneck, self.embedding];
-        if widths
-            .iter()
-            .chain(&self.layers)
-            .chain(&self.up)
-            .any(|&w| w == 0)
+        if widths.iter().chain(&self.layers).chain(&self.up).any(|&w| w == 0)
             || self.pyramid_sizes.is_empty()
             || self.pyramid_sizes.contains(&0)
         {
-            return Err(Error::InvalidArgument(format!(
-                "CNN config has a zero width or pyramid size: {self:?}"
-            )));
+            return Err(Error::InvalidArgument(format!("CNN config has a zero width or pyramid size: {self:?}")));
         }
         Ok(())
     }
@@ -177,9 +171,7 @@ impl PoseNetConfig {
             .chain(&self.head)
             .any(|&w| w == 0)
         {
-            return Err(Error::InvalidArgument(format!(
-                "PoseNet config has a zero width: {self:?}"
-            )));
+            return Err(Error::InvalidArgument(format!("PoseNet config has a zero width: {self:?}")));
         }
         Ok(())
     }
@@ -197,9 +189,7 @@ impl RefinerConfig {
             .chain(&self.head)
             .any(|&w| w == 0)
         {
-            return Err(Error::InvalidArgument(format!(
-                "refiner config has a zero width: {self:?}"
-            )));
+            return Err(Error::InvalidArgument(format!("refiner config has a zero width: {self:?}")));
         }
         Ok(())
     }
@@ -209,9 +199,7 @@ impl SegNetConfig {
     /// Checks that every width is positive.
     pub fn validate(&self) -> Result<()> {
         if self.in_channels == 0 || self.num_labels == 0 || self.stages.contains(&0) {
-            return Err(Error::InvalidArgument(format!(
-                "SegNet config has a zero width: {self:?}"
-            )));
+            return Err(Error::InvalidArgument(format!("SegNet config has a zero width: {self:?}")));
         }
         Ok(())
     }
@@ -240,17 +228,8 @@ impl NetConfig {
             global: [512, 1024],
             head: [512, 128],
         };
-        let segnet = SegNetConfig {
-            in_channels: 3,
-            num_labels: 22,
-            stages: [64, 128, 256, 512, 512],
-        };
-        Self {
-            name: "reference".into(),
-            posenet,
-            refiner,
-            segnet,
-        }
+        let segnet = SegNetConfig { in_channels: 3, num_labels: 22, stages: [64, 128, 256, 512, 512] };
+        Self { name: "reference".into(), posenet, refiner, segnet }
     }
 
     /// The reference widths with DenseFusion's PoseNet (no mask input).
@@ -285,17 +264,8 @@ impl NetConfig {
             global: [128, 256],
             head: [128, 32],
         };
-        let segnet = SegNetConfig {
-            in_channels: 3,
-            num_labels: 22,
-            stages: [16, 32, 64, 128, 128],
-        };
-        Self {
-            name: "lite".into(),
-            posenet,
-            refiner,
-            segnet,
-        }
+        let segnet = SegNetConfig { in_channels: 3, num_labels: 22, stages: [16, 32, 64, 128, 128] };
+        Self { name: "lite".into(), posenet, refiner, segnet }
     }
 
     /// Checks every width, and that the refiner consumes the PoseNet's embedding width.
@@ -320,14 +290,13 @@ impl NetConfig {
 
     /// JSON form (what a model bundle stores next to the weights).
     pub fn to_json(&self) -> Result<String> {
-        serde_json::to_string_pretty(self)
-            .map_err(|e| Error::InvalidArgument(format!("config to JSON: {e}")))
+        serde_json::to_string_pretty(self).map_err(|e| Error::InvalidArgument(format!("config to JSON: {e}")))
     }
 
     /// Parses and validates a JSON config.
     pub fn from_json(json: &str) -> Result<Self> {
-        let config: Self = serde_json::from_str(json)
-            .map_err(|e| Error::InvalidArgument(format!("bad network config JSON: {e}")))?;
+        let config: Self =
+            serde_json::from_str(json).map_err(|e| Error::InvalidArgument(format!("bad network config JSON: {e}")))?;
         config.validate()?;
         Ok(config)
     }
@@ -339,11 +308,7 @@ mod tests {
 
     #[test]
     fn presets_are_valid_and_round_trip_through_json() {
-        for config in [
-            NetConfig::reference(),
-            NetConfig::reference_densefusion(),
-            NetConfig::lite(),
-        ] {
+        for config in [NetConfig::reference(), NetConfig::reference_densefusion(), NetConfig::lite()] {
             config.validate().unwrap();
             let back = NetConfig::from_json(&config.to_json().unwrap()).unwrap();
             assert_eq!(back, config);

@@ -56,10 +56,7 @@ pub struct Estimate {
 impl Estimate {
     /// The final pose: the last iteration's, or the PoseNet stage's without refinement.
     pub fn pose(&self) -> QuatPose {
-        self.iterations
-            .last()
-            .map(|s| s.pose)
-            .unwrap_or(self.posenet_pose)
+        self.iterations.last().map(|s| s.pose).unwrap_or(self.posenet_pose)
     }
 }
 
@@ -100,10 +97,7 @@ pub fn image_tensor(
             planes.len()
         )));
     }
-    Ok(Tensor::from_data(
-        TensorData::new(planes, [1, channels, height, width]),
-        device,
-    ))
+    Ok(Tensor::from_data(TensorData::new(planes, [1, channels, height, width]), device))
 }
 
 /// Validated device tensors of one crop.
@@ -118,9 +112,7 @@ fn prepare(posenet: &PoseNet, input: &EstimateInput<'_>) -> Result<Prepared> {
     let [b, _, h, w] = input.image.dims();
     let n = input.choose.len();
     if b != 1 {
-        return Err(Error::SizeMismatch(format!(
-            "estimate takes one crop (batch 1), got batch {b}"
-        )));
+        return Err(Error::SizeMismatch(format!("estimate takes one crop (batch 1), got batch {b}")));
     }
     if n == 0 || input.points.len() != 3 * n {
         return Err(Error::SizeMismatch(format!(
@@ -129,9 +121,7 @@ fn prepare(posenet: &PoseNet, input: &EstimateInput<'_>) -> Result<Prepared> {
         )));
     }
     if let Some(&bad) = input.choose.iter().find(|&&c| c < 0 || c as usize >= h * w) {
-        return Err(Error::InvalidArgument(format!(
-            "choose index {bad} outside the {h}×{w} crop"
-        )));
+        return Err(Error::InvalidArgument(format!("choose index {bad} outside the {h}×{w} crop")));
     }
     if input.obj >= posenet.num_objects {
         return Err(Error::InvalidArgument(format!(
@@ -140,9 +130,7 @@ fn prepare(posenet: &PoseNet, input: &EstimateInput<'_>) -> Result<Prepared> {
         )));
     }
     if let Some(bad) = input.points.iter().find(|v| !v.is_finite()) {
-        return Err(Error::InvalidArgument(format!(
-            "non-finite point coordinate {bad}"
-        )));
+        return Err(Error::InvalidArgument(format!("non-finite point coordinate {bad}")));
     }
     let device = input.image.device();
     Ok(Prepared {
@@ -159,70 +147,56 @@ fn backend_error(what: &str, e: impl std::fmt::Debug) -> Error {
 
 fn read<const D: usize>(what: &str, tensor: Tensor<D>) -> Result<Vec<f32>> {
     let data = tensor.try_into_data().map_err(|e| backend_error(what, e))?;
-    data.try_into_vec_as::<f32>()
-        .map_err(|e| backend_error(what, e))
+    data.try_into_vec_as::<f32>().map_err(|e| backend_error(what, e))
 }
 
 async fn read_async<const D: usize>(what: &str, tensor: Tensor<D>) -> Result<Vec<f32>> {
-    let data = tensor
-        .into_data_async()
-        .await
-        .map_err(|e| backend_error(what, e))?;
-    data.try_into_vec_as::<f32>()
-        .map_err(|e| backend_error(what, e))
+    let data = tensor.into_data_async().await.map_err(|e| backend_error(what, e))?;
+    data.try_into_vec_as::<f32>().map_err(|e| backend_error(what, e))
 }
 
 /// The most confident point and its pose (f32 arithmetic, as the reference's torch tensors).
+///
+/// Ties go to the first index, as `torch.max` does. Duplicated points (the reference's "wrap"
+/// padding repeats `choose`) have identical inputs and so, mathematically, identical outputs;
+/// a backend may still round them an ulp apart, so the winner is mapped back to the **first**
+/// point with the same pixel and coordinates.
 fn select_best(
     rotation: &[f32],
     translation: &[f32],
     confidence: &[f32],
     points: &[f32],
+    choose: &[i64],
 ) -> Result<(usize, f32, QuatPose)> {
     let mut best = 0;
     for (i, &c) in confidence.iter().enumerate() {
-        // Strictly greater: the first maximum wins, as torch.max does.
+        // Strictly greater: the first maximum wins.
         if c > confidence[best] {
             best = i;
         }
     }
-    let conf = *confidence
-        .get(best)
-        .ok_or_else(|| Error::Backend("PoseNet returned no confidence".into()))?;
+    let same_input = |i: usize| {
+        choose.get(i) == choose.get(best) && points.get(3 * i..3 * i + 3) == points.get(3 * best..3 * best + 3)
+    };
+    best = (0..best).find(|&i| same_input(i)).unwrap_or(best);
+    let conf = *confidence.get(best).ok_or_else(|| Error::Backend("PoseNet returned no confidence".into()))?;
     if !conf.is_finite() || confidence.iter().any(|c| c.is_nan()) {
-        return Err(Error::Backend(
-            "PoseNet produced a non-finite confidence".into(),
-        ));
+        return Err(Error::Backend("PoseNet produced a non-finite confidence".into()));
     }
     let (Some(r), Some(offset), Some(point)) = (
         rotation.get(4 * best..4 * best + 4),
         translation.get(3 * best..3 * best + 3),
         points.get(3 * best..3 * best + 3),
     ) else {
-        return Err(Error::Backend(
-            "PoseNet outputs disagree in length with the points".into(),
-        ));
+        return Err(Error::Backend("PoseNet outputs disagree in length with the points".into()));
     };
     let norm = r.iter().map(|v| v * v).sum::<f32>().sqrt();
     let q = [r[0] / norm, r[1] / norm, r[2] / norm, r[3] / norm];
-    let t = [
-        point[0] + offset[0],
-        point[1] + offset[1],
-        point[2] + offset[2],
-    ];
+    let t = [point[0] + offset[0], point[1] + offset[1], point[2] + offset[2]];
     if q.iter().chain(&t).any(|v| !v.is_finite()) {
-        return Err(Error::Backend(
-            "PoseNet produced a degenerate or non-finite pose".into(),
-        ));
+        return Err(Error::Backend("PoseNet produced a degenerate or non-finite pose".into()));
     }
-    Ok((
-        best,
-        conf,
-        QuatPose {
-            q: q.map(f64::from),
-            t: t.map(f64::from),
-        },
-    ))
+    Ok((best, conf, QuatPose { q: q.map(f64::from), t: t.map(f64::from) }))
 }
 
 /// `(points − T) · R` with `T`, `R` the pose cast to f32 (the refiner's input).
@@ -242,24 +216,14 @@ fn to_object_frame(points: &[f32], pose: &QuatPose) -> Vec<f32> {
 /// `[R|t] · [R₂|t₂]` in f64 with `(R₂, t₂)` the normalised refiner output.
 fn compose(pose: &QuatPose, rq: &[f32], rt: &[f32]) -> Result<RefineStep> {
     if rq.len() != 4 || rt.len() != 3 {
-        return Err(Error::Backend(format!(
-            "refiner returned {} + {} values, expected 4 + 3",
-            rq.len(),
-            rt.len()
-        )));
+        return Err(Error::Backend(format!("refiner returned {} + {} values, expected 4 + 3", rq.len(), rt.len())));
     }
     // A zero quaternion gives NaN here, caught below.
     let norm = rq.iter().map(|v| v * v).sum::<f32>().sqrt();
     let correction_q = [rq[0] / norm, rq[1] / norm, rq[2] / norm, rq[3] / norm];
     let correction_t = [rt[0], rt[1], rt[2]];
-    if correction_q
-        .iter()
-        .chain(&correction_t)
-        .any(|v| !v.is_finite())
-    {
-        return Err(Error::Backend(
-            "the refiner produced a non-finite pose".into(),
-        ));
+    if correction_q.iter().chain(&correction_t).any(|v| !v.is_finite()) {
+        return Err(Error::Backend("the refiner produced a non-finite pose".into()));
     }
     let r1 = quaternion_matrix(pose.q);
     let r2 = quaternion_matrix(correction_q.map(f64::from));
@@ -276,18 +240,11 @@ fn compose(pose: &QuatPose, rq: &[f32], rt: &[f32]) -> Result<RefineStep> {
         new_points: Vec::new(),
         correction_q,
         correction_t,
-        pose: QuatPose {
-            q: quaternion_from_matrix(r),
-            t,
-        },
+        pose: QuatPose { q: quaternion_from_matrix(r), t },
     })
 }
 
-fn run_posenet(
-    posenet: &PoseNet,
-    input: &EstimateInput<'_>,
-    prepared: &Prepared,
-) -> Result<PoseNetOutput> {
+fn run_posenet(posenet: &PoseNet, input: &EstimateInput<'_>, prepared: &Prepared) -> Result<PoseNetOutput> {
     posenet.forward(
         input.image.clone(),
         input.mask.clone(),
@@ -302,26 +259,17 @@ fn points_tensor(values: &[f32], n: usize, device: &Device) -> Tensor<3> {
 }
 
 /// Runs PoseNet and `refinement` on one crop (synchronous readback: CPU backends).
-pub fn estimate(
-    posenet: &PoseNet,
-    refinement: Option<Refinement<'_>>,
-    input: &EstimateInput<'_>,
-) -> Result<Estimate> {
+pub fn estimate(posenet: &PoseNet, refinement: Option<Refinement<'_>>, input: &EstimateInput<'_>) -> Result<Estimate> {
     let prepared = prepare(posenet, input)?;
     let out = run_posenet(posenet, input, &prepared)?;
     let device = input.image.device();
     let rotation = read("PoseNet rotation", out.rotation)?;
     let translation = read("PoseNet translation", out.translation)?;
     let confidence = read("PoseNet confidence", out.confidence)?;
-    let (which_max, conf, mut pose) =
-        select_best(&rotation, &translation, &confidence, input.points)?;
+    let (which_max, conf, mut pose) = select_best(&rotation, &translation, &confidence, input.points, input.choose)?;
     let posenet_pose = pose;
     let mut iterations = Vec::new();
-    if let Some(Refinement {
-        refiner,
-        iterations: k,
-    }) = refinement
-    {
+    if let Some(Refinement { refiner, iterations: k }) = refinement {
         for _ in 0..k {
             let new_points = to_object_frame(input.points, &pose);
             let correction = refiner.forward(
@@ -331,20 +279,12 @@ pub fn estimate(
             )?;
             let rq = read("refiner rotation", correction.rotation)?;
             let rt = read("refiner translation", correction.translation)?;
-            let step = RefineStep {
-                new_points,
-                ..compose(&pose, &rq, &rt)?
-            };
+            let step = RefineStep { new_points, ..compose(&pose, &rq, &rt)? };
             pose = step.pose;
             iterations.push(step);
         }
     }
-    Ok(Estimate {
-        which_max,
-        confidence: conf,
-        posenet_pose,
-        iterations,
-    })
+    Ok(Estimate { which_max, confidence: conf, posenet_pose, iterations })
 }
 
 /// [`estimate`] with asynchronous readback (required on WebGPU).
@@ -359,15 +299,10 @@ pub async fn estimate_async(
     let rotation = read_async("PoseNet rotation", out.rotation).await?;
     let translation = read_async("PoseNet translation", out.translation).await?;
     let confidence = read_async("PoseNet confidence", out.confidence).await?;
-    let (which_max, conf, mut pose) =
-        select_best(&rotation, &translation, &confidence, input.points)?;
+    let (which_max, conf, mut pose) = select_best(&rotation, &translation, &confidence, input.points, input.choose)?;
     let posenet_pose = pose;
     let mut iterations = Vec::new();
-    if let Some(Refinement {
-        refiner,
-        iterations: k,
-    }) = refinement
-    {
+    if let Some(Refinement { refiner, iterations: k }) = refinement {
         for _ in 0..k {
             let new_points = to_object_frame(input.points, &pose);
             let correction = refiner.forward(
@@ -377,20 +312,12 @@ pub async fn estimate_async(
             )?;
             let rq = read_async("refiner rotation", correction.rotation).await?;
             let rt = read_async("refiner translation", correction.translation).await?;
-            let step = RefineStep {
-                new_points,
-                ..compose(&pose, &rq, &rt)?
-            };
+            let step = RefineStep { new_points, ..compose(&pose, &rq, &rt)? };
             pose = step.pose;
             iterations.push(step);
         }
     }
-    Ok(Estimate {
-        which_max,
-        confidence: conf,
-        posenet_pose,
-        iterations,
-    })
+    Ok(Estimate { which_max, confidence: conf, posenet_pose, iterations })
 }
 
 #[cfg(test)]
@@ -402,19 +329,19 @@ mod tests {
         let rotation = [1.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 0.0, 3.0, 0.0];
         let translation = [0.0; 9];
         let points = [0.0, 0.0, 0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
-        let (best, conf, pose) =
-            select_best(&rotation, &translation, &[0.1, 0.7, 0.7], &points).unwrap();
+        let (best, conf, pose) = select_best(&rotation, &translation, &[0.1, 0.7, 0.7], &points, &[0, 1, 2]).unwrap();
         assert_eq!((best, conf), (1, 0.7));
+        // A duplicate of point 0 (same pixel, same coordinates) rounded an ulp higher maps back to 0.
+        let dup = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 1.0, 2.0, 3.0];
+        let (best, _, _) = select_best(&rotation, &translation, &[0.5, 0.1, 0.5000001], &dup, &[7, 8, 7]).unwrap();
+        assert_eq!(best, 0);
         assert_eq!(pose.q, [0.0, 1.0, 0.0, 0.0]);
         assert_eq!(pose.t, [1.0, 2.0, 3.0]);
     }
 
     #[test]
     fn identity_correction_keeps_the_pose_up_to_sign() {
-        let pose = QuatPose {
-            q: [-0.5, 0.5, 0.5, 0.5],
-            t: [0.1, 0.2, 0.3],
-        };
+        let pose = QuatPose { q: [-0.5, 0.5, 0.5, 0.5], t: [0.1, 0.2, 0.3] };
         let step = compose(&pose, &[2.0, 0.0, 0.0, 0.0], &[0.0, 0.0, 0.0]).unwrap();
         for (a, b) in step.pose.q.iter().zip([0.5, -0.5, -0.5, -0.5]) {
             assert!((a - b).abs() < 1e-12);

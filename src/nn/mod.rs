@@ -25,10 +25,7 @@ pub mod resnet;
 pub mod segnet;
 
 pub use config::{CnnConfig, MaskEncoder, NetConfig, PoseNetConfig, RefinerConfig, SegNetConfig};
-pub use estimate::{
-    Estimate, EstimateInput, QuatPose, RefineStep, Refinement, estimate, estimate_async,
-    image_tensor,
-};
+pub use estimate::{Estimate, EstimateInput, QuatPose, RefineStep, Refinement, estimate, estimate_async, image_tensor};
 pub use posenet::{PoseNet, PoseNetOutput};
 pub use refiner::{PoseRefineNet, RefinerOutput};
 pub use segnet::SegNet;

@@ -19,20 +19,12 @@ use burn::tensor::ops::MaxPoolOptions;
 fn bilinear_matrix(input: usize, output: usize, align_corners: bool) -> Vec<f32> {
     let mut m = vec![0.0f32; output * input];
     let scale = if align_corners {
-        if output > 1 {
-            (input as f32 - 1.0) / (output as f32 - 1.0)
-        } else {
-            0.0
-        }
+        if output > 1 { (input as f32 - 1.0) / (output as f32 - 1.0) } else { 0.0 }
     } else {
         input as f32 / output as f32
     };
     for o in 0..output {
-        let src = if align_corners {
-            scale * o as f32
-        } else {
-            (scale * (o as f32 + 0.5) - 0.5).max(0.0)
-        };
+        let src = if align_corners { scale * o as f32 } else { (scale * (o as f32 + 0.5) - 0.5).max(0.0) };
         let i0 = (src as usize).min(input - 1);
         let i1 = if i0 + 1 < input { i0 + 1 } else { i0 };
         let l1 = src - i0 as f32;
@@ -67,14 +59,9 @@ fn separable(x: Tensor<4>, rows: Vec<f32>, cols: Vec<f32>, out: [usize; 2]) -> T
     let rows_t = Tensor::<2>::from_data(TensorData::new(rows, [oh, h]), &device).transpose();
     let cols_t = Tensor::<2>::from_data(TensorData::new(cols, [ow, w]), &device).transpose();
     let x = x.reshape([b * c * h, w]).matmul(cols_t); // [b·c·h, ow]
-    let x = x
-        .reshape([b * c, h, ow])
-        .swap_dims(1, 2)
-        .reshape([b * c * ow, h]);
+    let x = x.reshape([b * c, h, ow]).swap_dims(1, 2).reshape([b * c * ow, h]);
     let x = x.matmul(rows_t); // [b·c·ow, oh]
-    x.reshape([b * c, ow, oh])
-        .swap_dims(1, 2)
-        .reshape([b, c, oh, ow])
+    x.reshape([b * c, ow, oh]).swap_dims(1, 2).reshape([b, c, oh, ow])
 }
 
 /// Bilinear resize of `x: [b, c, h, w]` to `out`, with PyTorch's `align_corners` semantics.
@@ -128,18 +115,13 @@ pub fn pointwise(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {
 /// Nearest ×2 upsampling by repetition (each value fills its 2×2 block).
 fn repeat2x2<K: burn::tensor::kind::Basic>(x: Tensor<4, K>) -> Tensor<4, K> {
     let [b, c, h, w] = x.dims();
-    x.reshape([b, c, h, 1, w, 1])
-        .expand([b, c, h, 2, w, 2])
-        .reshape([b, c, 2 * h, 2 * w])
+    x.reshape([b, c, h, 1, w, 1]).expand([b, c, h, 2, w, 2]).reshape([b, c, 2 * h, 2 * w])
 }
 
 /// `F.max_pool2d(x, 2, 2, return_indices=True)`: values and flat `r·W + c` indices into each
 /// input plane. Ties keep the first maximum in row-major order, as PyTorch does.
 pub fn max_pool2x2_with_indices(x: Tensor<4>) -> (Tensor<4>, Tensor<4, Int>) {
-    burn::tensor::module::max_pool2d_with_indices(
-        x,
-        MaxPoolOptions::new([2, 2]).with_stride([2, 2]),
-    )
+    burn::tensor::module::max_pool2d_with_indices(x, MaxPoolOptions::new([2, 2]).with_stride([2, 2]))
 }
 
 /// `F.max_unpool2d(values, indices, 2, 2)`: each value goes back to the position its index names
@@ -155,17 +137,11 @@ pub fn max_unpool2x2(values: Tensor<4>, indices: Tensor<4, Int>) -> Tensor<4> {
     let (oh, ow) = (2 * h, 2 * w);
     if is_cpu(&device) {
         return Tensor::<3>::zeros([b, c, oh * ow], &device)
-            .scatter(
-                2,
-                indices.reshape([b, c, h * w]),
-                values.reshape([b, c, h * w]),
-                IndexingUpdateOp::Add,
-            )
+            .scatter(2, indices.reshape([b, c, h * w]), values.reshape([b, c, h * w]), IndexingUpdateOp::Add)
             .reshape([b, c, oh, ow]);
     }
-    let positions = Tensor::<1, Int>::arange(0..(oh * ow) as i64, &device)
-        .reshape([1, 1, oh, ow])
-        .expand([b, c, oh, ow]);
+    let positions =
+        Tensor::<1, Int>::arange(0..(oh * ow) as i64, &device).reshape([1, 1, oh, ow]).expand([b, c, oh, ow]);
     let hit = repeat2x2(indices).equal(positions);
     let values = repeat2x2(values);
     values.clone().zeros_like().mask_where(hit, values)
@@ -197,11 +173,8 @@ mod tests {
         let x = Tensor::<4>::random([2, 3, 8, 6], burn::tensor::Distribution::Default, &device);
         let (pooled, indices) = max_pool2x2_with_indices(x.clone());
         let scattered = max_unpool2x2(pooled.clone(), indices.clone());
-        let hit = repeat2x2(indices).equal(
-            Tensor::<1, Int>::arange(0..48, &device)
-                .reshape([1, 1, 8, 6])
-                .expand([2, 3, 8, 6]),
-        );
+        let hit = repeat2x2(indices)
+            .equal(Tensor::<1, Int>::arange(0..48, &device).reshape([1, 1, 8, 6]).expand([2, 3, 8, 6]));
         let up = repeat2x2(pooled);
         let masked = up.clone().zeros_like().mask_where(hit, up);
         let a = scattered.into_data().try_into_vec_as::<f32>().unwrap();
@@ -209,23 +182,13 @@ mod tests {
         assert_eq!(a, b);
         // Every window keeps exactly its maximum (random data: no ties).
         let original = x.into_data().try_into_vec_as::<f32>().unwrap();
-        let kept = a
-            .iter()
-            .zip(&original)
-            .filter(|(u, o)| u == o && **u != 0.0)
-            .count();
+        let kept = a.iter().zip(&original).filter(|(u, o)| u == o && **u != 0.0).count();
         assert_eq!(kept, 2 * 3 * 4 * 3);
     }
 
     #[test]
     fn bilinear_rows_sum_to_one() {
-        for (i, o, a) in [
-            (1, 5, false),
-            (2, 15, false),
-            (6, 20, false),
-            (15, 30, true),
-            (1, 2, true),
-        ] {
+        for (i, o, a) in [(1, 5, false), (2, 15, false), (6, 20, false), (15, 30, true), (1, 2, true)] {
             let m = bilinear_matrix(i, o, a);
             for r in 0..o {
                 let s: f32 = m[r * i..(r + 1) * i].iter().sum();

@@ -102,14 +102,9 @@ impl PoseNet {
         let (mask_mode, mask_cnn, mask_in_channels) = match &config.mask {
             MaskEncoder::None => (MaskMode::None, None, 0),
             MaskEncoder::SharedCnn => (MaskMode::SharedCnn, None, config.cnn.in_channels),
-            MaskEncoder::Separate(cnn) => (
-                MaskMode::Separate,
-                Some(PspNet::new(cnn, device)),
-                cnn.in_channels,
-            ),
+            MaskEncoder::Separate(cnn) => (MaskMode::Separate, Some(PspNet::new(cnn, device)), cnn.in_channels),
         };
-        let test = (mask_mode != MaskMode::None)
-            .then(|| conv1x1(fused + config.mask_channels(), fused, device));
+        let test = (mask_mode != MaskMode::None).then(|| conv1x1(fused + config.mask_channels(), fused, device));
         let objects = config.num_objects;
         Ok(Self {
             cnn: PspNet::new(&config.cnn, device),
@@ -159,12 +154,7 @@ impl PoseNet {
         let [pb, n, three] = points.dims();
         let [cb, cn] = choose.dims();
         let [ob] = obj.dims();
-        if c != self.cnn_in_channels
-            || h == 0
-            || w == 0
-            || h % CNN_STRIDE != 0
-            || w % CNN_STRIDE != 0
-        {
+        if c != self.cnn_in_channels || h == 0 || w == 0 || h % CNN_STRIDE != 0 || w % CNN_STRIDE != 0 {
             return Err(Error::SizeMismatch(format!(
                 "PoseNet image must be [b, {}, h, w] with h, w positive multiples of {CNN_STRIDE}, got {:?}",
                 self.cnn_in_channels,
@@ -182,14 +172,10 @@ impl PoseNet {
         let mask = match (self.mask_mode, mask) {
             (MaskMode::None, None) => None,
             (MaskMode::None, Some(_)) => {
-                return Err(Error::InvalidArgument(
-                    "this PoseNet (DenseFusion) takes no mask".into(),
-                ));
+                return Err(Error::InvalidArgument("this PoseNet (DenseFusion) takes no mask".into()));
             }
             (_, None) => {
-                return Err(Error::InvalidArgument(
-                    "this PoseNet (MaskedFusion) needs a mask".into(),
-                ));
+                return Err(Error::InvalidArgument("this PoseNet (MaskedFusion) needs a mask".into()));
             }
             (_, Some(mask)) => {
                 let dims = mask.dims();
@@ -215,9 +201,7 @@ impl PoseNet {
             (None, _) => (self.cnn.forward(image), None),
         };
         let embedding = gather_pixels(image_map, choose.clone());
-        let fused = self
-            .feat
-            .per_point(points.swap_dims(1, 2), embedding.clone());
+        let fused = self.feat.per_point(points.swap_dims(1, 2), embedding.clone());
         let fused = match (mask_map, &self.test) {
             (Some(mask_map), Some(test)) => {
                 let mask_embedding = gather_pixels(mask_map, choose);

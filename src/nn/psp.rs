@@ -31,19 +31,10 @@ impl PyramidPooling {
     fn new(features: usize, output: usize, sizes: &[usize], device: &Device) -> Self {
         let stages = sizes
             .iter()
-            .map(|_| {
-                Conv2dConfig::new([features, features], [1, 1])
-                    .with_bias(false)
-                    .init(device)
-            })
+            .map(|_| Conv2dConfig::new([features, features], [1, 1]).with_bias(false).init(device))
             .collect();
-        let bottleneck =
-            Conv2dConfig::new([features * (sizes.len() + 1), output], [1, 1]).init(device);
-        Self {
-            stages,
-            bottleneck,
-            sizes: sizes.to_vec(),
-        }
+        let bottleneck = Conv2dConfig::new([features * (sizes.len() + 1), output], [1, 1]).init(device);
+        Self { stages, bottleneck, sizes: sizes.to_vec() }
     }
 
     pub fn forward(&self, features: Tensor<4>) -> Tensor<4> {

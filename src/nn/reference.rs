@@ -36,10 +36,7 @@ pub fn normalize_rgb(rgb: &[u8], pixels: usize) -> Option<Vec<f32>> {
 
 /// A binary `H×W` mask (any nonzero byte is "on") → `channels` identical planes of 0 / 255.
 pub fn mask_planes(mask: &[u8], channels: usize) -> Vec<f32> {
-    let plane: Vec<f32> = mask
-        .iter()
-        .map(|&m| if m != 0 { MASK_ON } else { 0.0 })
-        .collect();
+    let plane: Vec<f32> = mask.iter().map(|&m| if m != 0 { MASK_ON } else { 0.0 }).collect();
     plane.repeat(channels)
 }
 
@@ -49,9 +46,7 @@ pub fn select_object(x: Tensor<3>, obj: Tensor<1, Int>, k: usize) -> Tensor<3> {
     let [b, channels, n] = x.dims();
     let objects = channels / k;
     let index = obj.reshape([b, 1, 1, 1]).expand([b, 1, k, n]);
-    x.reshape([b, objects, k, n])
-        .gather(1, index)
-        .reshape([b, k, n])
+    x.reshape([b, objects, k, n]).gather(1, index).reshape([b, k, n])
 }
 
 /// Object-major Linear head output `x: [b, objects·k]` → `[b, k]` for object `obj[i]`.
@@ -77,9 +72,6 @@ mod tests {
 
     #[test]
     fn mask_planes_are_0_or_255() {
-        assert_eq!(
-            mask_planes(&[0, 1, 255], 2),
-            vec![0.0, 255.0, 255.0, 0.0, 255.0, 255.0]
-        );
+        assert_eq!(mask_planes(&[0, 1, 255], 2), vec![0.0, 255.0, 255.0, 0.0, 255.0, 255.0]);
     }
 }

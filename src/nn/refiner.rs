@@ -82,12 +82,7 @@ impl PoseRefineNet {
     /// `points [b, n, 3]` (in the current estimate's object frame), `embedding [b, e, n]` (the
     /// PoseNet's), `obj [b]` → the pose correction. Shapes are checked; `obj` values are the
     /// caller's contract.
-    pub fn forward(
-        &self,
-        points: Tensor<3>,
-        embedding: Tensor<3>,
-        obj: Tensor<1, Int>,
-    ) -> Result<RefinerOutput> {
+    pub fn forward(&self, points: Tensor<3>, embedding: Tensor<3>, obj: Tensor<1, Int>) -> Result<RefinerOutput> {
         let [b, n, three] = points.dims();
         let [eb, e, en] = embedding.dims();
         let [ob] = obj.dims();

@@ -18,9 +18,7 @@ fn conv3x3(input: usize, output: usize, stride: usize, dilation: usize, device: 
     Conv2dConfig::new([input, output], [3, 3])
         .with_stride([stride, stride])
         .with_dilation([dilation, dilation])
-        .with_padding(PaddingConfig2d::Explicit(
-            dilation, dilation, dilation, dilation,
-        ))
+        .with_padding(PaddingConfig2d::Explicit(dilation, dilation, dilation, dilation))
         .with_bias(false)
         .init(device)
 }
@@ -37,10 +35,7 @@ pub struct BasicBlock {
 impl BasicBlock {
     fn new(input: usize, output: usize, stride: usize, dilation: usize, device: &Device) -> Self {
         let downsample = (stride != 1 || input != output).then(|| {
-            Conv2dConfig::new([input, output], [1, 1])
-                .with_stride([stride, stride])
-                .with_bias(false)
-                .init(device)
+            Conv2dConfig::new([input, output], [1, 1]).with_stride([stride, stride]).with_bias(false).init(device)
         });
         Self {
             conv1: conv3x3(input, output, stride, dilation, device),
@@ -61,17 +56,8 @@ impl BasicBlock {
 
 /// One ResNet-18 layer: the first block carries the stride (dilation 1), the second block the
 /// layer's dilation.
-fn layer(
-    input: usize,
-    output: usize,
-    stride: usize,
-    dilation: usize,
-    device: &Device,
-) -> Vec<BasicBlock> {
-    vec![
-        BasicBlock::new(input, output, stride, 1, device),
-        BasicBlock::new(output, output, 1, dilation, device),
-    ]
+fn layer(input: usize, output: usize, stride: usize, dilation: usize, device: &Device) -> Vec<BasicBlock> {
+    vec![BasicBlock::new(input, output, stride, 1, device), BasicBlock::new(output, output, 1, dilation, device)]
 }
 
 /// ResNet-18 (two blocks per layer) with the reference's dilation pattern.
@@ -105,19 +91,9 @@ impl DilatedResNet18 {
     /// `[b, c, h, w]` → `[b, widths[3], h/8, w/8]` (for `h`, `w` multiples of 8).
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let x = relu(self.conv1.forward(x));
-        let mut x = burn::tensor::module::max_pool2d(
-            x,
-            MaxPoolOptions::new([3, 3])
-                .with_stride([2, 2])
-                .with_padding([1, 1]),
-        );
-        for block in self
-            .layer1
-            .iter()
-            .chain(&self.layer2)
-            .chain(&self.layer3)
-            .chain(&self.layer4)
-        {
+        let mut x =
+            burn::tensor::module::max_pool2d(x, MaxPoolOptions::new([3, 3]).with_stride([2, 2]).with_padding([1, 1]));
+        for block in self.layer1.iter().chain(&self.layer2).chain(&self.layer3).chain(&self.layer4) {
             x = block.forward(x);
         }
         x

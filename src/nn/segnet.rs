@@ -20,9 +20,7 @@ pub const STAGE_DEPTHS: [usize; 5] = [2, 2, 3, 3, 3];
 pub const SEGNET_STRIDE: usize = 32;
 
 fn conv3x3(input: usize, output: usize, device: &Device) -> Conv2d {
-    Conv2dConfig::new([input, output], [3, 3])
-        .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
-        .init(device)
+    Conv2dConfig::new([input, output], [3, 3]).with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1)).init(device)
 }
 
 /// BatchNorm with running statistics, evaluated as PyTorch's CPU kernel does: per channel
@@ -50,10 +48,7 @@ pub struct ConvBnRelu {
 
 impl ConvBnRelu {
     fn new(input: usize, output: usize, device: &Device) -> Self {
-        Self {
-            conv: conv3x3(input, output, device),
-            bn: BatchNormConfig::new(output).init(device),
-        }
+        Self { conv: conv3x3(input, output, device), bn: BatchNormConfig::new(output).init(device) }
     }
 
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
@@ -79,9 +74,8 @@ impl SegNet {
         let mut encoder = Vec::with_capacity(5);
         let mut input = config.in_channels;
         for (&width, &depth) in widths.iter().zip(&STAGE_DEPTHS) {
-            let stage = (0..depth)
-                .map(|l| ConvBnRelu::new(if l == 0 { input } else { width }, width, device))
-                .collect();
+            let stage =
+                (0..depth).map(|l| ConvBnRelu::new(if l == 0 { input } else { width }, width, device)).collect();
             encoder.push(stage);
             input = width;
         }
@@ -95,35 +89,19 @@ impl SegNet {
                 vec![ConvBnRelu::new(width, width, device)]
             } else {
                 (0..depth)
-                    .map(|l| {
-                        ConvBnRelu::new(
-                            width,
-                            if l + 1 == depth { widths[k - 1] } else { width },
-                            device,
-                        )
-                    })
+                    .map(|l| ConvBnRelu::new(width, if l + 1 == depth { widths[k - 1] } else { width }, device))
                     .collect()
             };
             decoder.push(stage);
         }
         let classifier = conv3x3(widths[0], config.num_labels, device);
-        Ok(Self {
-            encoder,
-            decoder,
-            classifier,
-            in_channels: config.in_channels,
-        })
+        Ok(Self { encoder, decoder, classifier, in_channels: config.in_channels })
     }
 
     /// Normalised image `[b, c, h, w]` (sides multiples of 32) → logits `[b, labels, h, w]`.
     pub fn forward(&self, x: Tensor<4>) -> Result<Tensor<4>> {
         let [b, c, h, w] = x.dims();
-        if c != self.in_channels
-            || h == 0
-            || w == 0
-            || h % SEGNET_STRIDE != 0
-            || w % SEGNET_STRIDE != 0
-        {
+        if c != self.in_channels || h == 0 || w == 0 || h % SEGNET_STRIDE != 0 || w % SEGNET_STRIDE != 0 {
             return Err(Error::SizeMismatch(format!(
                 "SegNet input must be [b, {}, h, w] with h, w positive multiples of {SEGNET_STRIDE}, got {:?}",
                 self.in_channels,

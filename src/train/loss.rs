@@ -145,14 +145,14 @@ mod tests {
         Tensor::from_data(TensorData::new(v, s), d)
     }
     fn scalar(t: Tensor<1>) -> f32 {
-        t.into_data().to_vec::<f32>().unwrap()[0]
+        t.into_data().try_to_vec::<f32>().unwrap()[0]
     }
 
     #[test]
     fn rotation_matches_pose_module() {
         let d = Device::flex();
         let q = [0.9f32, 0.1, -0.3, 0.2];
-        let r = quaternion_to_matrix(t2(q.to_vec(), [1, 4], &d)).into_data().to_vec::<f32>().unwrap();
+        let r = quaternion_to_matrix(t2(q.to_vec(), [1, 4], &d)).into_data().try_to_vec::<f32>().unwrap();
         let want = crate::pose::quaternion_matrix(q.map(f64::from));
         for i in 0..9 {
             assert!((r[i] as f64 - want[i / 3][i % 3]).abs() < 1e-6);
@@ -171,7 +171,7 @@ mod tests {
         let pred_c = t3(vec![0.5, 0.5], [1, 2, 1], &d);
         let w = 0.015;
         let (loss, dis) = posenet_loss(pred_r, pred_t, pred_c, points, t2(model.clone(), [4, 3], &d), t2(target, [4, 3], &d), w, false).unwrap();
-        let dis = dis.into_data().to_vec::<f32>().unwrap();
+        let dis = dis.into_data().try_to_vec::<f32>().unwrap();
         assert!(dis[0].abs() < 1e-7 && (dis[1] - 0.03).abs() < 1e-6);
         let want = (0.5 * 0.03 - 2.0 * w * 0.5f32.ln()) / 2.0;
         assert!((scalar(loss) - want).abs() < 1e-6);
@@ -193,7 +193,7 @@ mod tests {
         let pred_t = t2(vec![0.0, 0.0, 0.0], [1, 3], &d).require_grad();
         let loss = refiner_loss(t2(vec![1.0, 0.0, 0.0, 0.0], [1, 4], &d), pred_t.clone(), model, target, false).unwrap();
         let grads = loss.mean().backward();
-        let g = pred_t.grad(&grads).unwrap().into_data().to_vec::<f32>().unwrap();
+        let g = pred_t.grad(&grads).unwrap().into_data().try_to_vec::<f32>().unwrap();
         // d/dt_z of mean ‖(0,0,t_z − 0.05)‖ = −1 at t_z = 0.
         assert!((g[2] + 1.0).abs() < 1e-5, "{g:?}");
     }

@@ -45,12 +45,7 @@ pub struct StateDict {
 
 impl StateDict {
     /// Adds an f32 tensor (row-major `values`, checked against `shape`).
-    pub fn insert_f32(
-        &mut self,
-        key: impl Into<String>,
-        shape: Vec<usize>,
-        values: Vec<f32>,
-    ) -> Result<()> {
+    pub fn insert_f32(&mut self, key: impl Into<String>, shape: Vec<usize>, values: Vec<f32>) -> Result<()> {
         let key = key.into();
         if shape.iter().product::<usize>() != values.len() {
             return Err(Error::InvalidWeights(format!(
@@ -58,13 +53,7 @@ impl StateDict {
                 values.len()
             )));
         }
-        self.tensors.insert(
-            key,
-            StateTensor {
-                shape,
-                values: StateValues::F32(values),
-            },
-        );
+        self.tensors.insert(key, StateTensor { shape, values: StateValues::F32(values) });
         Ok(())
     }
 
@@ -156,11 +145,7 @@ impl ModuleVisitor for KeyLister<'_> {
 
 /// The checkpoint keys and PyTorch shapes `module` loads, in module order.
 pub fn expected_keys<M: Module>(module: &M, keys: &dyn KeyMap) -> Vec<(String, Vec<usize>)> {
-    let mut lister = KeyLister {
-        stack: PathStack::default(),
-        keys,
-        out: Vec::new(),
-    };
+    let mut lister = KeyLister { stack: PathStack::default(), keys, out: Vec::new() };
     module.visit(&mut lister);
     lister.out
 }
@@ -181,16 +166,10 @@ impl Loader<'_> {
             return None;
         };
         // PyTorch Linear weights are [out, in]; burn's are [in, out].
-        let torch_shape: Vec<usize> = if linear_weight {
-            expected.iter().rev().copied().collect()
-        } else {
-            expected.to_vec()
-        };
+        let torch_shape: Vec<usize> =
+            if linear_weight { expected.iter().rev().copied().collect() } else { expected.to_vec() };
         if entry.shape != torch_shape {
-            self.problems.push(format!(
-                "key `{key}` has shape {:?}, expected {torch_shape:?}",
-                entry.shape
-            ));
+            self.problems.push(format!("key `{key}` has shape {:?}, expected {torch_shape:?}", entry.shape));
             return None;
         }
         match entry.values {
@@ -206,9 +185,7 @@ impl Loader<'_> {
             }
             StateValues::F32(values) => Some(values),
             StateValues::Other(dtype) => {
-                self.problems.push(format!(
-                    "key `{key}` has dtype {dtype}, expected a float tensor"
-                ));
+                self.problems.push(format!("key `{key}` has dtype {dtype}, expected a float tensor"));
                 None
             }
         }
@@ -239,12 +216,7 @@ impl ModuleMapper for Loader<'_> {
 /// Lists at most a few names, then how many more.
 fn summarise(items: &[String]) -> String {
     const SHOWN: usize = 8;
-    let mut s = items
-        .iter()
-        .take(SHOWN)
-        .cloned()
-        .collect::<Vec<_>>()
-        .join("; ");
+    let mut s = items.iter().take(SHOWN).cloned().collect::<Vec<_>>().join("; ");
     if items.len() > SHOWN {
         s.push_str(&format!("; … and {} more", items.len() - SHOWN));
     }
@@ -254,21 +226,10 @@ fn summarise(items: &[String]) -> String {
 /// Loads `dict` into `module` strictly: every parameter must find its key with the right
 /// shape and a float dtype, and every key must be used or [`KeyMap::ignored`].
 pub fn apply_state_dict<M: Module>(module: M, dict: StateDict, keys: &dyn KeyMap) -> Result<M> {
-    let mut loader = Loader {
-        stack: PathStack::default(),
-        keys,
-        dict: dict.tensors,
-        problems: Vec::new(),
-    };
+    let mut loader = Loader { stack: PathStack::default(), keys, dict: dict.tensors, problems: Vec::new() };
     let module = module.map(&mut loader);
     let mut problems = loader.problems;
-    problems.extend(
-        loader
-            .dict
-            .keys()
-            .filter(|k| !keys.ignored(k))
-            .map(|k| format!("unexpected key `{k}`")),
-    );
+    problems.extend(loader.dict.keys().filter(|k| !keys.ignored(k)).map(|k| format!("unexpected key `{k}`")));
     if problems.is_empty() {
         Ok(module)
     } else {
@@ -276,50 +237,23 @@ pub fn apply_state_dict<M: Module>(module: M, dict: StateDict, keys: &dyn KeyMap
             1 => "1 problem".to_string(),
             n => format!("{n} problems"),
         };
-        Err(Error::InvalidWeights(format!(
-            "checkpoint does not match the network ({count}): {}",
-            summarise(&problems)
-        )))
+        Err(Error::InvalidWeights(format!("checkpoint does not match the network ({count}): {}", summarise(&problems))))
     }
 }
 
 /// A reference PoseNet (DenseFusion or MaskedFusion per `config.mask`) from its state dict.
-pub fn posenet_from_state_dict(
-    dict: StateDict,
-    config: &PoseNetConfig,
-    device: &Device,
-) -> Result<PoseNet> {
-    apply_state_dict(
-        PoseNet::new(config, device)?,
-        dict,
-        &reference_keys::PoseNetKeys,
-    )
+pub fn posenet_from_state_dict(dict: StateDict, config: &PoseNetConfig, device: &Device) -> Result<PoseNet> {
+    apply_state_dict(PoseNet::new(config, device)?, dict, &reference_keys::PoseNetKeys)
 }
 
 /// A reference PoseRefineNet from its state dict.
-pub fn refiner_from_state_dict(
-    dict: StateDict,
-    config: &RefinerConfig,
-    device: &Device,
-) -> Result<PoseRefineNet> {
-    apply_state_dict(
-        PoseRefineNet::new(config, device)?,
-        dict,
-        &reference_keys::RefinerKeys,
-    )
+pub fn refiner_from_state_dict(dict: StateDict, config: &RefinerConfig, device: &Device) -> Result<PoseRefineNet> {
+    apply_state_dict(PoseRefineNet::new(config, device)?, dict, &reference_keys::RefinerKeys)
 }
 
 /// A reference SegNet from its state dict.
-pub fn segnet_from_state_dict(
-    dict: StateDict,
-    config: &SegNetConfig,
-    device: &Device,
-) -> Result<SegNet> {
-    apply_state_dict(
-        SegNet::new(config, device)?,
-        dict,
-        &reference_keys::SegNetKeys,
-    )
+pub fn segnet_from_state_dict(dict: StateDict, config: &SegNetConfig, device: &Device) -> Result<SegNet> {
+    apply_state_dict(SegNet::new(config, device)?, dict, &reference_keys::SegNetKeys)
 }
 
 /// A module's parameters in burn's record format (burnpack), in memory.
@@ -335,10 +269,9 @@ pub fn save_bytes<M: Module>(module: &M) -> Result<Vec<u8>> {
 /// Loads burnpack `bytes` (from [`save_bytes`]) into `module`, which must have the same
 /// architecture (build it from the same config). Missing, unused or misshaped tensors fail.
 pub fn load_bytes<M: Module>(module: M, bytes: &[u8]) -> Result<M> {
-    let record =
-        burn::store::ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes.to_vec()))
-            .map_err(|e| Error::InvalidWeights(format!("not a burn weight record: {e}")))?;
-    module.try_load_record(record).map_err(|e| {
-        Error::InvalidWeights(format!("weight record does not match the network: {e}"))
-    })
+    let record = burn::store::ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes.to_vec()))
+        .map_err(|e| Error::InvalidWeights(format!("not a burn weight record: {e}")))?;
+    module
+        .try_load_record(record)
+        .map_err(|e| Error::InvalidWeights(format!("weight record does not match the network: {e}")))
 }

@@ -23,8 +23,7 @@ pub fn read_state_dict(path: &Path) -> Result<StateDict> {
         .map(|_| head == GZIP_MAGIC)
         .map_err(|e| Error::Io(format!("cannot read {}: {e}", path.display())))?;
     if is_gzip {
-        let bytes = std::fs::read(path)
-            .map_err(|e| Error::Io(format!("cannot read {}: {e}", path.display())))?;
+        let bytes = std::fs::read(path).map_err(|e| Error::Io(format!("cannot read {}: {e}", path.display())))?;
         read_state_dict_bytes(&bytes)
     } else {
         parse(path)
@@ -60,18 +59,12 @@ struct TempFile {
 impl TempFile {
     fn create(bytes: &[u8]) -> Result<Self> {
         static COUNTER: AtomicU64 = AtomicU64::new(0);
-        let nanos = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_nanos())
-            .unwrap_or(0);
-        let name = format!(
-            "maskedfusion-{}-{nanos}-{}.pth",
-            std::process::id(),
-            COUNTER.fetch_add(1, Ordering::Relaxed)
-        );
+        let nanos =
+            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or(0);
+        let name =
+            format!("maskedfusion-{}-{nanos}-{}.pth", std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed));
         let path = std::env::temp_dir().join(name);
-        std::fs::write(&path, bytes)
-            .map_err(|e| Error::Io(format!("cannot write {}: {e}", path.display())))?;
+        std::fs::write(&path, bytes).map_err(|e| Error::Io(format!("cannot write {}: {e}", path.display())))?;
         Ok(Self { path })
     }
 }
@@ -86,18 +79,12 @@ impl Drop for TempFile {
 fn to_f32(dtype: DType, bytes: &[u8]) -> Option<Vec<f32>> {
     let chunks = |n: usize| bytes.chunks_exact(n);
     Some(match dtype {
-        DType::F32 => chunks(4)
-            .map(|c| f32::from_ne_bytes([c[0], c[1], c[2], c[3]]))
-            .collect(),
-        DType::F64 => chunks(8)
-            .map(|c| f64::from_ne_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32)
-            .collect(),
-        DType::F16 => chunks(2)
-            .map(|c| half::f16::from_ne_bytes([c[0], c[1]]).to_f32())
-            .collect(),
-        DType::BF16 => chunks(2)
-            .map(|c| half::bf16::from_ne_bytes([c[0], c[1]]).to_f32())
-            .collect(),
+        DType::F32 => chunks(4).map(|c| f32::from_ne_bytes([c[0], c[1], c[2], c[3]])).collect(),
+        DType::F64 => {
+            chunks(8).map(|c| f64::from_ne_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32).collect()
+        }
+        DType::F16 => chunks(2).map(|c| half::f16::from_ne_bytes([c[0], c[1]]).to_f32()).collect(),
+        DType::BF16 => chunks(2).map(|c| half::bf16::from_ne_bytes([c[0], c[1]]).to_f32()).collect(),
         _ => return None,
     })
 }
@@ -106,9 +93,7 @@ fn parse(path: &Path) -> Result<StateDict> {
     let reader = PytorchReader::new(path)
         .map_err(|e| Error::InvalidWeights(format!("not a readable PyTorch checkpoint: {e}")))?;
     if reader.is_empty() {
-        return Err(Error::InvalidWeights(
-            "the checkpoint holds no tensors (not a state_dict?)".into(),
-        ));
+        return Err(Error::InvalidWeights("the checkpoint holds no tensors (not a state_dict?)".into()));
     }
     let mut dict = StateDict::default();
     for (key, tensor) in reader.into_tensors() {
@@ -117,13 +102,10 @@ fn parse(path: &Path) -> Result<StateDict> {
         let values = match dtype {
             DType::F32 | DType::F64 | DType::F16 | DType::BF16 => {
                 let bytes = tensor.read().map_err(|e| {
-                    Error::InvalidWeights(format!(
-                        "cannot read tensor `{key}` (truncated or corrupt checkpoint?): {e}"
-                    ))
+                    Error::InvalidWeights(format!("cannot read tensor `{key}` (truncated or corrupt checkpoint?): {e}"))
                 })?;
-                let values = to_f32(dtype, &bytes).ok_or_else(|| {
-                    Error::InvalidWeights(format!("tensor `{key}` has unsupported dtype {dtype:?}"))
-                })?;
+                let values = to_f32(dtype, &bytes)
+                    .ok_or_else(|| Error::InvalidWeights(format!("tensor `{key}` has unsupported dtype {dtype:?}")))?;
                 if values.len() != shape.iter().product::<usize>() {
                     return Err(Error::InvalidWeights(format!(
                         "tensor `{key}` holds {} values for shape {shape:?}",
@@ -145,11 +127,7 @@ pub fn import_posenet(path: &Path, config: &PoseNetConfig, device: &Device) -> R
 }
 
 /// A reference PoseRefineNet from a `.pth` / `.pth.gz` file.
-pub fn import_refiner(
-    path: &Path,
-    config: &RefinerConfig,
-    device: &Device,
-) -> Result<PoseRefineNet> {
+pub fn import_refiner(path: &Path, config: &RefinerConfig, device: &Device) -> Result<PoseRefineNet> {
     super::refiner_from_state_dict(read_state_dict(path)?, config, device)
 }
 

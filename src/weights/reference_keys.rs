@@ -34,9 +34,7 @@ fn cnn_key(path: &str) -> String {
 fn head_key(path: &str) -> Option<String> {
     let parts: Vec<&str> = path.split('.').collect();
     match parts.as_slice() {
-        [head @ ("r" | "t" | "c"), conv, param] if conv.starts_with("conv") => {
-            Some(format!("{conv}_{head}.{param}"))
-        }
+        [head @ ("r" | "t" | "c"), conv, param] if conv.starts_with("conv") => Some(format!("{conv}_{head}.{param}")),
         _ => None,
     }
 }
@@ -87,9 +85,7 @@ impl KeyMap for SegNetKeys {
             },
             ["decoder", d, l, layer @ ("conv" | "bn"), param] => match (index(d), index(l)) {
                 // decoder[d] mirrors encoder stage k = 5 − d; its layers count down from the depth.
-                (Some(d), Some(l))
-                    if d < STAGE_DEPTHS.len() && l < STAGE_DEPTHS[STAGE_DEPTHS.len() - 1 - d] =>
-                {
+                (Some(d), Some(l)) if d < STAGE_DEPTHS.len() && l < STAGE_DEPTHS[STAGE_DEPTHS.len() - 1 - d] => {
                     let k = STAGE_DEPTHS.len() - d;
                     format!("{layer}{k}{}d.{param}", STAGE_DEPTHS[k - 1] - l)
                 }
@@ -112,26 +108,14 @@ mod tests {
     #[test]
     fn posenet_paths_map_to_reference_keys() {
         let k = PoseNetKeys;
-        assert_eq!(
-            k.key("cnn.feats.conv1.weight"),
-            "cnn.model.module.feats.conv1.weight"
-        );
+        assert_eq!(k.key("cnn.feats.conv1.weight"), "cnn.model.module.feats.conv1.weight");
         assert_eq!(
             k.key("cnn.feats.layer2.0.downsample.weight"),
             "cnn.model.module.feats.layer2.0.downsample.0.weight"
         );
-        assert_eq!(
-            k.key("cnn.psp.stages.3.weight"),
-            "cnn.model.module.psp.stages.3.1.weight"
-        );
-        assert_eq!(
-            k.key("cnn.up_2.prelu.weight"),
-            "cnn.model.module.up_2.conv.2.weight"
-        );
-        assert_eq!(
-            k.key("cnn.final_conv.bias"),
-            "cnn.model.module.final.0.bias"
-        );
+        assert_eq!(k.key("cnn.psp.stages.3.weight"), "cnn.model.module.psp.stages.3.1.weight");
+        assert_eq!(k.key("cnn.up_2.prelu.weight"), "cnn.model.module.up_2.conv.2.weight");
+        assert_eq!(k.key("cnn.final_conv.bias"), "cnn.model.module.final.0.bias");
         assert_eq!(k.key("r.conv4.weight"), "conv4_r.weight");
         assert_eq!(k.key("feat.e_conv1.bias"), "feat.e_conv1.bias");
         assert_eq!(k.key("test.weight"), "test.weight");

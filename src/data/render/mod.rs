@@ -248,8 +248,8 @@ fn noise_rng(seed: u64, scene: usize, image: usize) -> Rng {
 }
 
 /// Lays out scene `scene` (the same for a given seed whatever else is rendered).
-pub fn scene_layout(models: &[PreparedModel], cfg: &RenderConfig, scene: usize) -> scene::SceneLayout {
-    scene::sample_layout(models, cfg, &mut layout_rng(cfg.seed, scene))
+pub fn scene_layout(models: &[PreparedModel], cfg: &RenderConfig, backgrounds: &[Arc<RgbImage>], scene: usize) -> scene::SceneLayout {
+    scene::sample_layout(models, cfg, backgrounds, &mut layout_rng(cfg.seed, scene))
 }
 
 /// Renders image `image` of scene `scene` in memory (what [`render_dataset`] writes).
@@ -292,7 +292,7 @@ pub fn render_dataset(
     };
     write_dataset_files(out, models, models_dir, cfg)?;
     let split_dir = out.join(&cfg.split);
-    let layouts: Vec<scene::SceneLayout> = (0..cfg.scenes).map(|s| scene_layout(&prepared, cfg, s)).collect();
+    let layouts: Vec<scene::SceneLayout> = (0..cfg.scenes).map(|s| scene_layout(&prepared, cfg, &backgrounds, s)).collect();
     for s in 0..cfg.scenes {
         writer::create_scene_dirs(&split_dir.join(format!("{s:06}")))?;
     }

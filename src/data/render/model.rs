@@ -126,6 +126,15 @@ impl PreparedModel {
         if mesh.faces.is_empty() {
             return Err(Error::InvalidArgument(format!("object {}: mesh has no faces", model.obj_id)));
         }
+        if mesh.faces.iter().flatten().any(|&i| i as usize >= mesh.vertices.len()) {
+            return Err(Error::InvalidArgument(format!("object {}: face index out of range", model.obj_id)));
+        }
+        if mesh.colors.as_ref().is_some_and(|c| c.len() != mesh.vertices.len()) {
+            return Err(Error::InvalidArgument(format!("object {}: colour count differs from vertex count", model.obj_id)));
+        }
+        if mesh.vertices.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(Error::InvalidArgument(format!("object {}: non-finite vertex", model.obj_id)));
+        }
         let vertices: Vec<V3> = mesh.points_f64();
         let mut normals = vec![[0.0; 3]; vertices.len()];
         for f in &mesh.faces {

@@ -3,7 +3,7 @@
 
 use super::RenderConfig;
 use super::model::{PreparedModel, mat_vec};
-use super::texture::{Texture, image_background};
+use super::texture::{Texture, image_background, rotation};
 use crate::data::rng::Rng;
 use crate::frame::RgbImage;
 use crate::pose::Pose;
@@ -101,8 +101,9 @@ fn mat_mul(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
 }
 
 /// Distinct objects, each in a random stable rest pose and yaw, at random positions whose
-/// footprint circles do not overlap (so the meshes cannot intersect).
-pub fn sample_layout(models: &[PreparedModel], cfg: &RenderConfig, rng: &mut Rng) -> SceneLayout {
+/// footprint circles do not overlap (so the meshes cannot intersect), on a table textured
+/// procedurally or (half the time, when photos are given) with a photo.
+pub fn sample_layout(models: &[PreparedModel], cfg: &RenderConfig, backgrounds: &[Arc<RgbImage>], rng: &mut Rng) -> SceneLayout {
     let hi = cfg.objects_per_image.1.min(models.len()).max(1);
     let lo = cfg.objects_per_image.0.clamp(1, hi);
     let n = rng.int(lo, hi);
@@ -156,7 +157,14 @@ pub fn sample_layout(models: &[PreparedModel], cfg: &RenderConfig, rng: &mut Rng
     let table = cfg.ground_plane.then(|| Table {
         centre: [rng.range(-0.2, 0.2), rng.range(-0.2, 0.2)],
         half_size: [half + rng.range(0.25, 1.2), half + rng.range(0.25, 1.2)],
-        texture: Texture::random_procedural(rng, 0.002),
+        texture: if !backgrounds.is_empty() && rng.chance(0.5) {
+            let image = backgrounds[rng.int(0, backgrounds.len() - 1)].clone();
+            let offset = [rng.range(0.0, image.width as f64), rng.range(0.0, image.height as f64)];
+            // 0.4–2 mm per photo pixel: a 640-pixel photo spans 0.25–1.3 m of table.
+            Texture::Image { image, scale: rng.range(0.0004, 0.002), offset, rot: rotation(rng.range(0.0, std::f64::consts::TAU)) }
+        } else {
+            Texture::random_procedural(rng, 0.002)
+        },
     });
     SceneLayout { placements: placed, table }
 }

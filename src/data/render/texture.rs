@@ -61,7 +61,8 @@ fn wave(phase: f64) -> f32 {
     tri * tri * (3.0 - 2.0 * tri)
 }
 
-fn rotation(angle: f64) -> [f64; 2] {
+/// (sin, cos) of an angle, the form [`Texture`] stores rotations in.
+pub fn rotation(angle: f64) -> [f64; 2] {
     let (s, c) = angle.sin_cos();
     [s, c]
 }
