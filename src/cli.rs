@@ -69,7 +69,8 @@ enum Command {
     InitBundle(InitBundleArgs),
     /// Render synthetic BOP-format training scenes from object models.
     Render(RenderArgs),
-    /// Train a network of a bundle (`pose` = PoseNet, `seg` = SegNet) on BOP scenes; resumes
+    /// Train a network of a bundle (`pose` = PoseNet, `seg` = SegNet, `refine` = the refiner,
+    /// from the bundle's trained PoseNet) on BOP scenes; resumes
     /// from the run folder's checkpoint.
     Train(TrainArgs),
     /// Evaluate a model on annotated BOP scenes: the paper's per-object tables.
@@ -145,7 +146,7 @@ fn eval_command(a: &EvalArgs) -> Result<serde_json::Value> {
 
 #[derive(clap::Args)]
 struct TrainArgs {
-    /// `pose` or `seg`.
+    /// `pose`, `seg` or `refine`.
     network: String,
     /// Run folder (checkpoints, log.csv, loss.png, bundle.mfb).
     #[arg(long)]
@@ -231,7 +232,32 @@ fn train_command(a: &TrainArgs) -> Result<serde_json::Value> {
             }
             crate::train::seg::train_segnet(&c, &a.out, !a.quiet)?
         }
-        other => return Err(Error::InvalidArgument(format!("unknown network `{other}` (pose, seg)"))),
+        "refine" => {
+            let mut c: crate::train::refine::RefineTrainConfig = load(&a.config)?;
+            if !a.data.is_empty() {
+                c.data = a.data.clone();
+            }
+            if let Some(v) = &a.objects {
+                c.objects = v.clone();
+            }
+            if let Some(v) = &a.init {
+                c.init = v.clone();
+            }
+            if let Some(v) = a.epochs {
+                c.epochs = v;
+            }
+            if let Some(v) = a.lr {
+                c.lr = v;
+            }
+            if let Some(v) = a.seed {
+                c.seed = v;
+            }
+            if a.max_items.is_some() {
+                c.max_items_per_epoch = a.max_items;
+            }
+            crate::train::refine::train_refiner(&c, &a.out, !a.quiet)?
+        }
+        other => return Err(Error::InvalidArgument(format!("unknown network `{other}` (pose, seg, refine)"))),
     };
     serde_json::to_value(&state).map_err(|e| Error::InvalidArgument(e.to_string()))
 }

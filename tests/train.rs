@@ -135,3 +135,34 @@ fn segnet_loss_falls_when_overfitting_one_frame() {
     }
     assert!(losses[14] < 0.7 * losses[0], "{losses:?}");
 }
+
+#[test]
+fn refiner_loss_falls_when_overfitting_one_crop() {
+    use maskedfusion::nn::PoseRefineNet;
+    use maskedfusion::train::refine::refine_step;
+    let dir = std::env::temp_dir().join(format!("mf-train-refine-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bundle = Bundle::from_bytes(&init_bundle(&dir.join("init.mfb"))).unwrap();
+    let device = Device::flex().autodiff();
+    let config = &bundle.header.config;
+    let posenet = weights::load_bytes(PoseNet::new(&config.posenet, &device).unwrap(), bundle.section(POSENET).unwrap()).unwrap();
+    let mut refiner = PoseRefineNet::new(&config.refiner, &device).unwrap();
+    let scene = BopScene::open(&shared().join("data/lmo-dev")).unwrap();
+    let sample = scene.sample(scene.image_ids()[0]).unwrap();
+    let object = sample.objects.iter().find(|o| o.obj_id == 5).expect("the can is in the first frame");
+    let c = bundle.header.classes.iter().position(|c| c.obj_id == 5).unwrap();
+    let models = maskedfusion::data::models::load_models(&shared().join("objects/lm"), Some(&[5])).unwrap();
+    let ex = pose_example(&sample, object, c, false, &models[0].mesh.subsample(300), bundle.header.num_points, Some(3), &Augment::NONE, &mut SplitMix64::new(2))
+        .unwrap()
+        .unwrap();
+    let mut optim = AdamConfig::new().init();
+    let mut first = Vec::new();
+    for _ in 0..25 {
+        let (losses, grads) = refine_step(&posenet, &refiner, &ex, 1, &device).unwrap();
+        first.push(losses[0]);
+        for g in grads {
+            refiner = optim.step(1e-3, refiner, g);
+        }
+    }
+    assert!(first[24] < 0.7 * first[0], "{first:?}");
+}

@@ -4,4 +4,5 @@ pub mod examples;
 pub mod loss;
 pub mod plot;
 pub mod pose;
+pub mod refine;
 pub mod seg;

@@ -119,7 +119,7 @@ pub fn find_scenes(data: &[PathBuf]) -> Result<Vec<PathBuf>> {
     Ok(out)
 }
 
-fn shuffle<T>(v: &mut [T], rng: &mut SplitMix64) {
+pub fn shuffle<T>(v: &mut [T], rng: &mut SplitMix64) {
     for i in (1..v.len()).rev() {
         let j = (rng.next_u64() % (i as u64 + 1)) as usize;
         v.swap(i, j);
@@ -127,7 +127,7 @@ fn shuffle<T>(v: &mut [T], rng: &mut SplitMix64) {
 }
 
 /// The model points of each class: `count` vertices, evenly strided, metres.
-fn class_model_points(objects: &Path, obj_ids: &[u32], count: usize) -> Result<Vec<Vec<[f32; 3]>>> {
+pub fn class_model_points(objects: &Path, obj_ids: &[u32], count: usize) -> Result<Vec<Vec<[f32; 3]>>> {
     let models = load_models(objects, Some(obj_ids))?;
     Ok(obj_ids
         .iter()
@@ -135,7 +135,7 @@ fn class_model_points(objects: &Path, obj_ids: &[u32], count: usize) -> Result<V
         .collect())
 }
 
-fn example_tensors(ex: &PoseExample, device: &Device) -> (Tensor<4>, Option<Tensor<4>>, Tensor<3>, Tensor<2, Int>, Tensor<1, Int>) {
+pub fn example_tensors(ex: &PoseExample, device: &Device) -> (Tensor<4>, Option<Tensor<4>>, Tensor<3>, Tensor<2, Int>, Tensor<1, Int>) {
     let (h, w) = (ex.height, ex.width);
     let n = ex.choose.len();
     let image = Tensor::from_data(TensorData::new(ex.image.clone(), [1, 3, h, w]), device);

@@ -1,0 +1,248 @@
+//! Refiner training (DenseFusion recipe): PoseNet is frozen; from its most confident pose, each
+//! of `iterations` refiner passes gets the cloud and the ground-truth model points moved into the
+//! current estimate's frame, its own ADD / ADD-S loss and backward pass, and the estimate is
+//! composed with its (detached) correction for the next pass. Same run-folder layout as PoseNet
+//! training (`refiner.bpk`, ...).
+
+use super::examples::{Augment, PoseExample, pose_example};
+use super::loss::refiner_loss;
+use super::plot;
+use super::pose::{TrainState, class_model_points, example_tensors, find_scenes, replace_section, shuffle};
+use crate::bundle::{Bundle, POSENET, REFINER};
+use crate::data::bop::BopScene;
+use crate::data::progress::Progress;
+use crate::error::{Error, Result};
+use crate::nn::{MaskEncoder, PoseNet, PoseRefineNet};
+use crate::pose::{quaternion_from_matrix, quaternion_matrix};
+use crate::preprocess::crop::SplitMix64;
+use crate::weights;
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsAccumulator, GradientsParams};
+use burn::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RefineTrainConfig {
+    pub data: Vec<PathBuf>,
+    pub objects: PathBuf,
+    /// Bundle with a trained PoseNet (and the refiner to start from).
+    pub init: PathBuf,
+    pub epochs: usize,
+    pub lr: f64,
+    pub batch: usize,
+    pub seed: u64,
+    /// Refiner passes per example (DenseFusion trains with 2).
+    pub iterations: usize,
+    pub model_points: usize,
+    pub min_visib: f64,
+    pub max_items_per_epoch: Option<usize>,
+    pub checkpoint_every: usize,
+    pub augment: Augment,
+}
+
+impl Default for RefineTrainConfig {
+    fn default() -> Self {
+        Self {
+            data: Vec::new(),
+            objects: PathBuf::new(),
+            init: PathBuf::new(),
+            epochs: 10,
+            lr: 1e-4,
+            batch: 8,
+            seed: 1,
+            iterations: 2,
+            model_points: 500,
+            min_visib: 0.1,
+            max_items_per_epoch: None,
+            checkpoint_every: 200,
+            augment: Augment::default(),
+        }
+    }
+}
+
+fn vec_of<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>> {
+    t.into_data().try_to_vec::<f32>().map_err(|e| Error::Backend(format!("{e:?}")))
+}
+
+/// `(p − t)·R` for row points (into the frame of the pose `R, t`).
+fn into_frame(points: &[f32], r: &[[f64; 3]; 3], t: &[f64; 3]) -> Vec<f32> {
+    points
+        .chunks_exact(3)
+        .flat_map(|p| {
+            let d = [p[0] as f64 - t[0], p[1] as f64 - t[1], p[2] as f64 - t[2]];
+            [0, 1, 2].map(|j| (d[0] * r[0][j] + d[1] * r[1][j] + d[2] * r[2][j]) as f32)
+        })
+        .collect()
+}
+
+/// One example: PoseNet (frozen) then `iterations` refiner passes; returns the losses and grads.
+pub fn refine_step(
+    posenet: &PoseNet,
+    refiner: &PoseRefineNet,
+    ex: &PoseExample,
+    iterations: usize,
+    device: &Device,
+) -> Result<(Vec<f32>, Vec<GradientsParams>)> {
+    let (image, mask, points, choose, obj) = example_tensors(ex, device);
+    let out = posenet.forward(image, mask, points, choose, obj.clone())?;
+    let rot = vec_of(out.rotation.detach())?;
+    let tra = vec_of(out.translation.detach())?;
+    let conf = vec_of(out.confidence.detach())?;
+    let emb = out.embedding.detach();
+    let best = conf.iter().enumerate().fold(0, |b, (i, &v)| if v > conf[b] { i } else { b });
+    let q: Vec<f64> = rot[4 * best..4 * best + 4].iter().map(|&v| v as f64).collect();
+    let mut r = quaternion_matrix([q[0], q[1], q[2], q[3]]);
+    let mut t: [f64; 3] = std::array::from_fn(|j| (ex.points[3 * best + j] + tra[3 * best + j]) as f64);
+    let n = ex.choose.len();
+    let m = ex.model_points.len() / 3;
+    let model_points = Tensor::from_data(TensorData::new(ex.model_points.clone(), [m, 3]), device);
+    let (mut losses, mut grads) = (Vec::new(), Vec::new());
+    for _ in 0..iterations {
+        let new_points = into_frame(&ex.points, &r, &t);
+        let new_target = into_frame(&ex.target, &r, &t);
+        let p = Tensor::from_data(TensorData::new(new_points, [1, n, 3]), device);
+        let o = refiner.forward(p, emb.clone(), obj.clone())?;
+        let target = Tensor::from_data(TensorData::new(new_target, [m, 3]), device);
+        let loss = refiner_loss(o.rotation.clone(), o.translation.clone(), model_points.clone(), target, ex.symmetric)?.mean();
+        let value = vec_of(loss.clone())?[0];
+        if !value.is_finite() {
+            return Err(Error::Backend("training diverged: non-finite refiner loss".into()));
+        }
+        losses.push(value);
+        grads.push(GradientsParams::from_grads(loss.backward(), refiner));
+        // Compose with the detached correction: [R|t]·[R₂|t₂].
+        let rq = vec_of(o.rotation.detach())?;
+        let rt = vec_of(o.translation.detach())?;
+        let r2 = quaternion_matrix([rq[0] as f64, rq[1] as f64, rq[2] as f64, rq[3] as f64]);
+        let mut nr = [[0.0; 3]; 3];
+        let mut nt = t;
+        for i in 0..3 {
+            for j in 0..3 {
+                nr[i][j] = (0..3).map(|k| r[i][k] * r2[k][j]).sum();
+            }
+            nt[i] += (0..3).map(|k| r[i][k] * rt[k] as f64).sum::<f64>();
+        }
+        // Re-orthonormalise through the quaternion, as the reference's matrix → quaternion step does.
+        r = quaternion_matrix(quaternion_from_matrix(nr));
+        t = nt;
+    }
+    Ok((losses, grads))
+}
+
+pub fn train_refiner(config: &RefineTrainConfig, out: &Path, progress: bool) -> Result<TrainState> {
+    let io = |p: &Path, e: std::io::Error| Error::Io(format!("{}: {e}", p.display()));
+    std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
+    std::fs::write(out.join("config.json"), serde_json::to_string_pretty(config).unwrap_or_default()).map_err(|e| io(out, e))?;
+    let init_bytes = std::fs::read(&config.init).map_err(|e| io(&config.init, e))?;
+    let bundle = Bundle::from_bytes(&init_bytes)?;
+    let header = bundle.header.clone();
+    let device = Device::flex().autodiff();
+    let mut state: TrainState =
+        std::fs::read_to_string(out.join("state.json")).ok().and_then(|s| serde_json::from_str(&s).ok()).unwrap_or_default();
+    let posenet = weights::load_bytes(
+        PoseNet::new(&header.config.posenet, &device)?,
+        bundle.section(POSENET).ok_or_else(|| Error::InvalidWeights("no PoseNet".into()))?,
+    )?;
+    let resume = out.join("refiner.bpk").is_file();
+    let start_bytes = if resume {
+        std::fs::read(out.join("refiner.bpk")).map_err(|e| io(out, e))?
+    } else {
+        bundle.section(REFINER).ok_or_else(|| Error::InvalidWeights("init bundle has no refiner".into()))?.to_vec()
+    };
+    let mut refiner = weights::load_bytes(PoseRefineNet::new(&header.config.refiner, &device)?, &start_bytes)?.train();
+    let mut optim = AdamConfig::new().init();
+    if resume && out.join("optimizer.bpk").is_file() {
+        let b = std::fs::read(out.join("optimizer.bpk")).map_err(|e| io(out, e))?;
+        optim = optim.from_bytes(burn::tensor::Bytes::from_bytes_vec(b)).map_err(|e| Error::InvalidWeights(format!("{e:?}")))?;
+    }
+    let mask_channels = match &header.config.posenet.mask {
+        MaskEncoder::None => None,
+        MaskEncoder::SharedCnn => Some(header.config.posenet.cnn.in_channels),
+        MaskEncoder::Separate(c) => Some(c.in_channels),
+    };
+    let scenes: Vec<BopScene> = find_scenes(&config.data)?.iter().map(|d| BopScene::open(d)).collect::<Result<_>>()?;
+    let obj_ids: Vec<u32> = header.classes.iter().map(|c| c.obj_id).collect();
+    let model_points = class_model_points(&config.objects, &obj_ids, config.model_points)?;
+    let mut items = Vec::new();
+    for (s, scene) in scenes.iter().enumerate() {
+        for image_id in scene.image_ids() {
+            let infos = scene.gt_info(image_id);
+            for (g, gt) in scene.gt(image_id).iter().enumerate() {
+                let visib = infos.and_then(|i| i.get(g)).map(|i| i.visib_fract).unwrap_or(1.0);
+                if obj_ids.contains(&gt.obj_id) && visib >= config.min_visib {
+                    items.push((s, image_id, g));
+                }
+            }
+        }
+    }
+    if items.is_empty() {
+        return Err(Error::InvalidArgument("no training items".into()));
+    }
+    let per_epoch = config.max_items_per_epoch.map_or(items.len(), |m| m.min(items.len()));
+    let mut log = std::fs::OpenOptions::new().create(true).append(true).open(out.join("log.csv")).map_err(|e| io(out, e))?;
+    if !resume {
+        writeln!(log, "epoch,step,loss,dis_m,iterations,seconds").map_err(|e| io(out, e))?;
+    }
+    let start = std::time::Instant::now();
+    let base = state.seconds;
+    let mut accum = GradientsAccumulator::<PoseRefineNet>::new();
+    let mut in_batch = 0;
+    while state.epoch < config.epochs {
+        let mut order = items.clone();
+        shuffle(&mut order, &mut SplitMix64::new(config.seed ^ (state.epoch as u64 + 3).wrapping_mul(0xA24B_AED4_963E_E407)));
+        order.truncate(per_epoch);
+        let mut bar = Progress::new(&format!("refiner epoch {}/{}", state.epoch + 1, config.epochs), per_epoch as u64, progress);
+        bar.advance(state.position as u64);
+        while state.position < per_epoch {
+            let (s, image_id, g) = order[state.position];
+            let mut rng = SplitMix64::new(config.seed ^ ((state.epoch * per_epoch + state.position) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            state.position += 1;
+            bar.advance(1);
+            let sample = scenes[s].sample(image_id)?;
+            let Some(object) = sample.objects.iter().find(|o| o.gt_index == g) else { continue };
+            let Some(c) = obj_ids.iter().position(|&id| id == object.obj_id) else { continue };
+            let Some(ex) = pose_example(&sample, object, c, header.classes[c].symmetric, &model_points[c], header.num_points, mask_channels, &config.augment, &mut rng)? else {
+                continue;
+            };
+            let (losses, grads) = refine_step(&posenet, &refiner, &ex, config.iterations, &device)?;
+            for g in grads {
+                accum.accumulate(&refiner, g);
+            }
+            in_batch += 1;
+            if in_batch == config.batch {
+                refiner = optim.step(config.lr, refiner, accum.grads());
+                in_batch = 0;
+                state.steps += 1;
+            }
+            let seconds = base + start.elapsed().as_secs_f64();
+            let last = losses.last().copied().unwrap_or(f32::NAN);
+            writeln!(log, "{},{},{last:.6},{last:.6},{},{seconds:.1}", state.epoch, state.steps, losses.len()).map_err(|e| io(out, e))?;
+            if state.position % config.checkpoint_every == 0 {
+                state.seconds = seconds;
+                save(out, &refiner, &optim, &state, &init_bytes)?;
+            }
+        }
+        state.epoch += 1;
+        state.position = 0;
+        state.seconds = base + start.elapsed().as_secs_f64();
+        save(out, &refiner, &optim, &state, &init_bytes)?;
+    }
+    Ok(state)
+}
+
+fn save(out: &Path, refiner: &PoseRefineNet, optim: &burn::optim::ModuleOptimizer, state: &TrainState, init: &[u8]) -> Result<()> {
+    let bytes = weights::save_bytes(&refiner.valid())?;
+    let write = |name: &str, data: &[u8]| -> Result<()> {
+        let tmp = out.join(format!("{name}.tmp"));
+        std::fs::write(&tmp, data).map_err(|e| Error::Io(format!("{}: {e}", tmp.display())))?;
+        std::fs::rename(&tmp, out.join(name)).map_err(|e| Error::Io(e.to_string()))
+    };
+    write("refiner.bpk", &bytes)?;
+    write("optimizer.bpk", &optim.into_bytes().map_err(|e| Error::InvalidWeights(format!("{e:?}")))?)?;
+    write("state.json", serde_json::to_string_pretty(state).unwrap_or_default().as_bytes())?;
+    write("bundle.mfb", &replace_section(init, REFINER, &bytes)?)?;
+    plot::loss_curve(&out.join("log.csv"), &out.join("loss.png"))
+}
