@@ -1,0 +1,82 @@
+//! Forward-pass timings of the reference networks on the CPU backends (a benchmark, not a test):
+//! `cargo bench --bench networks [-- ndarray|flex] [--runs N]`.
+//! Same passes as the reference's `timings.json` (PyTorch 2.15 CPU, 2 threads): MaskedFusion
+//! PoseNet on a 120×160 crop, the full estimate (PoseNet + 4 refiner iterations), SegNet on
+//! 480×640; plus the lite preset, which the browser runs. Prints the median of N runs after 2
+//! warm-ups, as JSON lines.
+
+use burn::prelude::*;
+use maskedfusion::nn::estimate::{EstimateInput, Refinement, estimate, image_tensor};
+use maskedfusion::nn::{NetConfig, PoseNet, PoseRefineNet, SegNet};
+use std::time::Instant;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+fn time(runs: usize, mut f: impl FnMut()) -> f64 {
+    for _ in 0..2 {
+        f();
+    }
+    median((0..runs).map(|_| {
+        let t = Instant::now();
+        f();
+        t.elapsed().as_secs_f64() * 1000.0
+    }).collect())
+}
+
+fn bench(preset: &str, config: &NetConfig, backend: &str, device: &Device, runs: usize) {
+    let (h, w) = (120, 160);
+    let n = config.posenet.num_points;
+    let posenet = PoseNet::new(&config.posenet, device).unwrap();
+    let refiner = PoseRefineNet::new(&config.refiner, device).unwrap();
+    let segnet = SegNet::new(&config.segnet, device).unwrap();
+    let image: Vec<f32> = (0..3 * h * w).map(|i| ((i * 7919) % 255) as f32 - 100.0).collect();
+    let mask: Vec<f32> = (0..3 * h * w).map(|i| if (i % (h * w)) % 3 == 0 { 255.0 } else { 0.0 }).collect();
+    let points: Vec<f32> = (0..n * 3).map(|i| 0.5 + 0.001 * ((i * 31) % 97) as f32).collect();
+    let choose: Vec<i64> = (0..n).map(|i| ((i * 37) % (h * w)) as i64).collect();
+    let mask_channels = match &config.posenet.mask {
+        maskedfusion::nn::MaskEncoder::Separate(c) => c.in_channels,
+        _ => 3,
+    };
+    let input = || EstimateInput {
+        image: image_tensor(image.clone(), 3, h, w, device).unwrap(),
+        mask: Some(image_tensor(mask[..mask_channels * h * w].to_vec(), mask_channels, h, w, device).unwrap()),
+        points: &points,
+        choose: &choose,
+        obj: 0,
+    };
+    let posenet_ms = time(runs, || {
+        estimate(&posenet, None, &input()).unwrap();
+    });
+    let full_ms = time(runs, || {
+        estimate(&posenet, Some(Refinement { refiner: &refiner, iterations: 4 }), &input()).unwrap();
+    });
+    let seg_in: Vec<f32> = (0..3 * 480 * 640).map(|i| ((i * 13) % 255) as f32 - 100.0).collect();
+    let seg_ms = time(runs.min(3), || {
+        let x = image_tensor(seg_in.clone(), 3, 480, 640, device).unwrap();
+        let _ = SegNet::labels(segnet.forward(x).unwrap()).into_data();
+    });
+    println!(
+        "{{\"preset\":\"{preset}\",\"backend\":\"{backend}\",\"posenet_120x160_ms\":{posenet_ms:.1},\"full_estimate_ms\":{full_ms:.1},\"segnet_480x640_ms\":{seg_ms:.1}}}"
+    );
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let runs = args.iter().position(|a| a == "--runs").and_then(|i| args.get(i + 1)).and_then(|s| s.parse().ok()).unwrap_or(10);
+    let only: Vec<&str> = args.iter().map(String::as_str).filter(|a| ["ndarray", "flex"].contains(a)).collect();
+    let presets = args.iter().any(|a| a == "--lite-only");
+    #[allow(deprecated)]
+    let backends = [("flex", Device::flex()), ("ndarray", Device::ndarray())];
+    for (name, device) in backends {
+        if !only.is_empty() && !only.contains(&name) {
+            continue;
+        }
+        if !presets {
+            bench("reference", &NetConfig::reference(), name, &device, runs);
+        }
+        bench("lite", &NetConfig::lite(), name, &device, runs);
+    }
+}
