@@ -19,7 +19,7 @@ use crate::frame::RgbdFrame;
 use crate::nn::estimate::{EstimateInput, Refinement, estimate_async, image_tensor};
 use crate::nn::posenet::CNN_STRIDE;
 use crate::nn::reference::{mask_planes, normalize_rgb};
-use crate::nn::{MaskEncoder, NetConfig, PoseNet, PoseRefineNet, SegNet};
+use crate::nn::{NetConfig, PoseNet, PoseRefineNet, SegNet};
 use crate::pose::{Pose, quaternion_matrix};
 use crate::preprocess::crop::SplitMix64;
 use crate::preprocess::{self, BBox, DepthConvention, Mask};
@@ -294,11 +294,7 @@ impl Estimator {
         let choose: Vec<i64> = choose.iter().map(|&c| c as i64).collect();
         let planes = normalize_rgb(&crop.rgb, ch * cw).ok_or_else(|| Error::SizeMismatch("crop buffer".into()))?;
         let image = image_tensor(planes, 3, ch, cw, &self.device)?;
-        let mask_channels = match &self.config.posenet.mask {
-            MaskEncoder::None => None,
-            MaskEncoder::SharedCnn => Some(self.config.posenet.cnn.in_channels),
-            MaskEncoder::Separate(c) => Some(c.in_channels),
-        };
+        let mask_channels = self.config.posenet.mask_input_channels();
         let mask_tensor = match mask_channels {
             Some(c) => Some(image_tensor(mask_planes(&crop.mask, c), c, ch, cw, &self.device)?),
             None => None,

@@ -338,7 +338,7 @@ impl BopScene {
 
 /// The BOP box of a mask's inside pixels (`None` when empty).
 pub fn mask_box(mask: &Mask) -> Option<BopBox> {
-    let (w, h) = (mask.width(), mask.height());
+    let w = mask.width();
     let (mut x0, mut x1, mut y0, mut y1) = (usize::MAX, 0, usize::MAX, 0);
     for (i, &v) in mask.data().iter().enumerate() {
         if v != 0 {
@@ -349,7 +349,6 @@ pub fn mask_box(mask: &Mask) -> Option<BopBox> {
             y1 = y1.max(y);
         }
     }
-    let _ = h;
     (x0 != usize::MAX).then(|| BopBox::from_extremes(x0 as i64, x1 as i64, y0 as i64, y1 as i64))
 }
 

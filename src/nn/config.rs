@@ -147,6 +147,16 @@ impl PoseNetConfig {
         self.geometry[0] + self.colour[0] + self.geometry[1] + self.colour[1] + self.global[1]
     }
 
+    /// Planes of the mask *input* (3 identical planes through the shared CNN, the separate
+    /// encoder's own count), or `None` for DenseFusion, which takes no mask.
+    pub fn mask_input_channels(&self) -> Option<usize> {
+        match &self.mask {
+            MaskEncoder::None => None,
+            MaskEncoder::SharedCnn => Some(self.cnn.in_channels),
+            MaskEncoder::Separate(cnn) => Some(cnn.in_channels),
+        }
+    }
+
     /// Channels of the mask embedding appended after the fused feature (0 for DenseFusion).
     pub fn mask_channels(&self) -> usize {
         match &self.mask {

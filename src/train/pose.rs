@@ -8,13 +8,12 @@
 
 use super::examples::{Augment, PoseExample, pose_example};
 use super::loss::{ConfidenceWeight, posenet_loss};
-use super::plot;
 use crate::bundle::{Bundle, BundleBuilder, POSENET};
 use crate::data::bop::BopScene;
 use crate::data::models::load_models;
 use crate::data::progress::{Progress, format_duration};
 use crate::error::{Error, Result};
-use crate::nn::{MaskEncoder, PoseNet};
+use crate::nn::PoseNet;
 use crate::preprocess::crop::SplitMix64;
 use crate::weights;
 use burn::module::Module;
@@ -197,11 +196,7 @@ pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Re
             .map_err(|e| Error::InvalidWeights(format!("optimizer checkpoint: {e:?}")))?;
     }
     let mut weight = state.weight.unwrap_or(config.weight);
-    let mask_channels = match &header.config.posenet.mask {
-        MaskEncoder::None => None,
-        MaskEncoder::SharedCnn => Some(header.config.posenet.cnn.in_channels),
-        MaskEncoder::Separate(c) => Some(c.in_channels),
-    };
+    let mask_channels = header.config.posenet.mask_input_channels();
 
     // Index the data.
     let scene_dirs = find_scenes(&config.data)?;
@@ -302,19 +297,7 @@ pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Re
 }
 
 fn checkpoint(out: &Path, posenet: &PoseNet, optim: &burn::optim::ModuleOptimizer, state: &TrainState, init: &[u8]) -> Result<()> {
-    let bytes = weights::save_bytes(&posenet.valid())?;
-    // Write to temporary files and rename, so an interrupted run never leaves a torn checkpoint.
-    let write = |name: &str, data: &[u8]| -> Result<()> {
-        let tmp = out.join(format!("{name}.tmp"));
-        std::fs::write(&tmp, data).map_err(|e| io(&tmp, e))?;
-        std::fs::rename(&tmp, out.join(name)).map_err(|e| io(out, e))
-    };
-    write("posenet.bpk", &bytes)?;
-    let ob = optim.into_bytes().map_err(|e| Error::InvalidWeights(format!("optimizer state: {e:?}")))?;
-    write("optimizer.bpk", &ob)?;
-    write("state.json", serde_json::to_string_pretty(state).map_err(|e| Error::InvalidArgument(e.to_string()))?.as_bytes())?;
-    write("bundle.mfb", &replace_section(init, POSENET, &bytes)?)?;
-    plot::loss_curve(&out.join("log.csv"), &out.join("loss.png"))
+    super::save_checkpoint(out, "posenet.bpk", POSENET, &weights::save_bytes(&posenet.valid())?, optim, state, init)
 }
 
 /// `bundle` with section `name` replaced by `data` (other sections kept as they are).

@@ -6,13 +6,12 @@
 
 use super::examples::{Augment, PoseExample, pose_example};
 use super::loss::refiner_loss;
-use super::plot;
-use super::pose::{TrainState, class_model_points, example_tensors, find_scenes, replace_section, shuffle};
+use super::pose::{TrainState, class_model_points, example_tensors, find_scenes, shuffle};
 use crate::bundle::{Bundle, POSENET, REFINER};
 use crate::data::bop::BopScene;
 use crate::data::progress::Progress;
 use crate::error::{Error, Result};
-use crate::nn::{MaskEncoder, PoseNet, PoseRefineNet};
+use crate::nn::{PoseNet, PoseRefineNet};
 use crate::pose::{quaternion_from_matrix, quaternion_matrix};
 use crate::preprocess::crop::SplitMix64;
 use crate::weights;
@@ -158,11 +157,7 @@ pub fn train_refiner(config: &RefineTrainConfig, out: &Path, progress: bool) -> 
         let b = std::fs::read(out.join("optimizer.bpk")).map_err(|e| io(out, e))?;
         optim = optim.from_bytes(burn::tensor::Bytes::from_bytes_vec(b)).map_err(|e| Error::InvalidWeights(format!("{e:?}")))?;
     }
-    let mask_channels = match &header.config.posenet.mask {
-        MaskEncoder::None => None,
-        MaskEncoder::SharedCnn => Some(header.config.posenet.cnn.in_channels),
-        MaskEncoder::Separate(c) => Some(c.in_channels),
-    };
+    let mask_channels = header.config.posenet.mask_input_channels();
     let scenes: Vec<BopScene> = find_scenes(&config.data)?.iter().map(|d| BopScene::open(d)).collect::<Result<_>>()?;
     let obj_ids: Vec<u32> = header.classes.iter().map(|c| c.obj_id).collect();
     let model_points = class_model_points(&config.objects, &obj_ids, config.model_points)?;
@@ -234,15 +229,5 @@ pub fn train_refiner(config: &RefineTrainConfig, out: &Path, progress: bool) -> 
 }
 
 fn save(out: &Path, refiner: &PoseRefineNet, optim: &burn::optim::ModuleOptimizer, state: &TrainState, init: &[u8]) -> Result<()> {
-    let bytes = weights::save_bytes(&refiner.valid())?;
-    let write = |name: &str, data: &[u8]| -> Result<()> {
-        let tmp = out.join(format!("{name}.tmp"));
-        std::fs::write(&tmp, data).map_err(|e| Error::Io(format!("{}: {e}", tmp.display())))?;
-        std::fs::rename(&tmp, out.join(name)).map_err(|e| Error::Io(e.to_string()))
-    };
-    write("refiner.bpk", &bytes)?;
-    write("optimizer.bpk", &optim.into_bytes().map_err(|e| Error::InvalidWeights(format!("{e:?}")))?)?;
-    write("state.json", serde_json::to_string_pretty(state).unwrap_or_default().as_bytes())?;
-    write("bundle.mfb", &replace_section(init, REFINER, &bytes)?)?;
-    plot::loss_curve(&out.join("log.csv"), &out.join("loss.png"))
+    super::save_checkpoint(out, "refiner.bpk", REFINER, &weights::save_bytes(&refiner.valid())?, optim, state, init)
 }

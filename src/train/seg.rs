@@ -4,8 +4,7 @@
 //! (`segnet.bpk`, `optimizer.bpk`, `state.json`, `log.csv`, `loss.png`, `bundle.mfb`).
 
 use super::examples::{Augment, jitter_colours};
-use super::plot;
-use super::pose::{TrainState, find_scenes, replace_section};
+use super::pose::{TrainState, find_scenes};
 use crate::pipeline::segnet_input;
 use crate::bundle::{Bundle, SEGNET};
 use crate::data::bop::BopScene;
@@ -169,15 +168,5 @@ pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Resu
 }
 
 fn save(out: &Path, segnet: &SegNet, optim: &burn::optim::ModuleOptimizer, state: &TrainState, init: &[u8]) -> Result<()> {
-    let bytes = weights::save_bytes(&segnet.valid())?;
-    let write = |name: &str, data: &[u8]| -> Result<()> {
-        let tmp = out.join(format!("{name}.tmp"));
-        std::fs::write(&tmp, data).map_err(|e| Error::Io(format!("{}: {e}", tmp.display())))?;
-        std::fs::rename(&tmp, out.join(name)).map_err(|e| Error::Io(e.to_string()))
-    };
-    write("segnet.bpk", &bytes)?;
-    write("optimizer.bpk", &optim.into_bytes().map_err(|e| Error::InvalidWeights(format!("{e:?}")))?)?;
-    write("state.json", serde_json::to_string_pretty(state).unwrap_or_default().as_bytes())?;
-    write("bundle.mfb", &replace_section(init, SEGNET, &bytes)?)?;
-    plot::loss_curve(&out.join("log.csv"), &out.join("loss.png"))
+    super::save_checkpoint(out, "segnet.bpk", SEGNET, &weights::save_bytes(&segnet.valid())?, optim, state, init)
 }

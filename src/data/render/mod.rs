@@ -261,7 +261,7 @@ pub fn render_image(
     scene: usize,
     image: usize,
 ) -> view::RenderedView {
-    let v = scene::sample_view(layout, models, cfg, backgrounds, &mut view_rng(cfg.seed, scene, image));
+    let v = scene::sample_view(layout, cfg, backgrounds, &mut view_rng(cfg.seed, scene, image));
     view::render_view(models, layout, &v, cfg, &mut noise_rng(cfg.seed, scene, image))
 }
 

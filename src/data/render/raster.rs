@@ -219,8 +219,8 @@ fn for_each_screen_triangle(
 /// Draws a mesh given in **camera coordinates** (metres) into `gb` with a depth test
 /// (strictly nearer wins; ties keep what was drawn first).
 pub fn draw_mesh(gb: &mut GBuffer, k: &Intrinsics, near: f64, instance: u16, verts: &[[f64; 3]], faces: &[[u32; 3]]) {
-    let (w, h) = (gb.width, gb.height);
-    let window = [0, w as i64 - 1, 0, h as i64 - 1];
+    let w = gb.width;
+    let window = [0, w as i64 - 1, 0, gb.height as i64 - 1];
     for_each_screen_triangle(k, near, verts, faces, |fi, s, iz, frames| {
         scan_triangle(s, window, |x, y, l| {
             let inv = l[0] * iz[0] + l[1] * iz[1] + l[2] * iz[2];
@@ -242,7 +242,6 @@ pub fn draw_mesh(gb: &mut GBuffer, k: &Intrinsics, near: f64, instance: u16, ver
             }
         });
     });
-    let _ = h;
 }
 
 /// The full silhouette of a mesh rendered alone: pixel count and inclusive extremes

@@ -194,7 +194,6 @@ pub fn look_at(eye: [f64; 3], target: [f64; 3], roll: f64) -> Pose {
 /// the camera is clear of every object.
 pub fn sample_view(
     layout: &SceneLayout,
-    models: &[PreparedModel],
     cfg: &RenderConfig,
     backgrounds: &[Arc<RgbImage>],
     rng: &mut Rng,
@@ -250,7 +249,6 @@ pub fn sample_view(
         Texture::random_procedural(rng, 1.0)
     };
     let materials = layout.placements.iter().map(|_| (rng.range(0.0, 0.35) as f32, rng.range(8.0, 64.0) as f32)).collect();
-    let _ = models;
     View { world_to_camera, lights, ambient: tint.map(|c| c * ambient_level), background, materials }
 }
 
