@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Every test: native (cargo test, burn-ndarray and burn-flex) and in headless Chromium
-# (wasm-bindgen-test through wasm-pack). The reference fixtures come from
+# Every test: native (cargo test, burn-ndarray and burn-flex), in headless Chromium
+# (wasm-bindgen-test through wasm-pack), and the TypeScript SDK (scripts/test-js.sh: browser tests
+# through playwright-core, then the npm-pack → Vite packaging test). The reference fixtures come from
 # MF_REFERENCE_FIXTURES (default ../shared/fixtures/reference); a missing folder fails loudly.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -15,7 +16,9 @@ if [ ! -d "$MF_REFERENCE_FIXTURES" ]; then
 fi
 
 echo "== native tests"
-cargo test --release --all-targets
+# Benchmarks are built (so they keep compiling) but never run as tests.
+cargo build --release --benches
+cargo test --release --lib --bins --tests
 
 echo "== wasm32 library build (the browser SDK's binary)"
 cargo build --release --target wasm32-unknown-unknown --lib
@@ -24,3 +27,6 @@ echo "== browser tests (headless Chromium, wasm32)"
 export WASM_BINDGEN_TEST_TIMEOUT=600 WASM_BINDGEN_TEST_DRIVER_TIMEOUT=120
 export CHROMEDRIVER=/usr/bin/chromedriver
 wasm-pack test --headless --chrome --chromedriver /usr/bin/chromedriver --release -- --test web
+
+echo "== JS SDK (pkg/: browser tests in headless Chromium, then npm pack → Vite app)"
+bash scripts/test-js.sh
