@@ -178,85 +178,44 @@ struct TrainArgs {
 }
 
 fn train_command(a: &TrainArgs) -> Result<serde_json::Value> {
-    fn load<T: serde::de::DeserializeOwned + Default>(p: &Option<PathBuf>) -> Result<T> {
-        match p {
-            Some(p) => serde_json::from_str(&read_text(p)?).map_err(|e| Error::InvalidArgument(format!("{}: {e}", p.display()))),
-            None => Ok(T::default()),
+    // The config file (or the defaults), with each flag given overriding its field.
+    fn config<T: serde::de::DeserializeOwned + serde::Serialize + Default>(a: &TrainArgs) -> Result<T> {
+        let mut v = match &a.config {
+            Some(p) => serde_json::from_str(&read_text(p)?).map_err(|e| Error::InvalidArgument(format!("{}: {e}", p.display())))?,
+            None => serde_json::to_value(T::default()).map_err(|e| Error::InvalidArgument(e.to_string()))?,
+        };
+        let obj = v.as_object_mut().ok_or_else(|| Error::InvalidArgument("the training config must be a JSON object".into()))?;
+        let mut set = |k: &str, x: serde_json::Value| {
+            obj.insert(k.to_string(), x);
+        };
+        if !a.data.is_empty() {
+            set("data", json!(a.data));
         }
+        if let Some(x) = &a.objects {
+            set("objects", json!(x));
+        }
+        if let Some(x) = &a.init {
+            set("init", json!(x));
+        }
+        if let Some(x) = a.epochs {
+            set("epochs", json!(x));
+        }
+        if let Some(x) = a.lr {
+            set("lr", json!(x));
+        }
+        if let Some(x) = a.seed {
+            set("seed", json!(x));
+        }
+        if let Some(x) = a.max_items {
+            set("max_items_per_epoch", json!(x));
+        }
+        serde_json::from_value(v).map_err(|e| Error::InvalidArgument(format!("training config: {e}")))
     }
+    let progress = !a.quiet;
     let state = match a.network.as_str() {
-        "pose" => {
-            let mut c: crate::train::pose::PoseTrainConfig = load(&a.config)?;
-            if !a.data.is_empty() {
-                c.data = a.data.clone();
-            }
-            if let Some(v) = &a.objects {
-                c.objects = v.clone();
-            }
-            if let Some(v) = &a.init {
-                c.init = v.clone();
-            }
-            if let Some(v) = a.epochs {
-                c.epochs = v;
-            }
-            if let Some(v) = a.lr {
-                c.lr = v;
-            }
-            if let Some(v) = a.seed {
-                c.seed = v;
-            }
-            if a.max_items.is_some() {
-                c.max_items_per_epoch = a.max_items;
-            }
-            crate::train::pose::train_posenet(&c, &a.out, !a.quiet)?
-        }
-        "seg" => {
-            let mut c: crate::train::seg::SegTrainConfig = load(&a.config)?;
-            if !a.data.is_empty() {
-                c.data = a.data.clone();
-            }
-            if let Some(v) = &a.init {
-                c.init = v.clone();
-            }
-            if let Some(v) = a.epochs {
-                c.epochs = v;
-            }
-            if let Some(v) = a.lr {
-                c.lr = v;
-            }
-            if let Some(v) = a.seed {
-                c.seed = v;
-            }
-            if a.max_items.is_some() {
-                c.max_items_per_epoch = a.max_items;
-            }
-            crate::train::seg::train_segnet(&c, &a.out, !a.quiet)?
-        }
-        "refine" => {
-            let mut c: crate::train::refine::RefineTrainConfig = load(&a.config)?;
-            if !a.data.is_empty() {
-                c.data = a.data.clone();
-            }
-            if let Some(v) = &a.objects {
-                c.objects = v.clone();
-            }
-            if let Some(v) = &a.init {
-                c.init = v.clone();
-            }
-            if let Some(v) = a.epochs {
-                c.epochs = v;
-            }
-            if let Some(v) = a.lr {
-                c.lr = v;
-            }
-            if let Some(v) = a.seed {
-                c.seed = v;
-            }
-            if a.max_items.is_some() {
-                c.max_items_per_epoch = a.max_items;
-            }
-            crate::train::refine::train_refiner(&c, &a.out, !a.quiet)?
-        }
+        "pose" => crate::train::pose::train_posenet(&config(a)?, &a.out, progress)?,
+        "seg" => crate::train::seg::train_segnet(&config(a)?, &a.out, progress)?,
+        "refine" => crate::train::refine::train_refiner(&config(a)?, &a.out, progress)?,
         other => return Err(Error::InvalidArgument(format!("unknown network `{other}` (pose, seg, refine)"))),
     };
     serde_json::to_value(&state).map_err(|e| Error::InvalidArgument(e.to_string()))

@@ -85,10 +85,27 @@ pub struct TrainState {
 
 /// One training item: an annotated object of an image of a scene.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Item {
-    scene: usize,
-    image_id: u32,
-    gt_index: usize,
+pub struct Item {
+    pub scene: usize,
+    pub image_id: u32,
+    pub gt_index: usize,
+}
+
+/// Every annotated instance of the classes `obj_ids` at least `min_visib` visible.
+pub fn index_items(scenes: &[BopScene], obj_ids: &[u32], min_visib: f64) -> Vec<Item> {
+    let mut items = Vec::new();
+    for (s, scene) in scenes.iter().enumerate() {
+        for image_id in scene.image_ids() {
+            let infos = scene.gt_info(image_id);
+            for (g, gt) in scene.gt(image_id).iter().enumerate() {
+                let visib = infos.and_then(|i| i.get(g)).map(|i| i.visib_fract).unwrap_or(1.0);
+                if obj_ids.contains(&gt.obj_id) && visib >= min_visib {
+                    items.push(Item { scene: s, image_id, gt_index: g });
+                }
+            }
+        }
+    }
+    items
 }
 
 fn io(path: &Path, e: impl std::fmt::Display) -> Error {
@@ -203,18 +220,7 @@ pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Re
     let scenes: Vec<BopScene> = scene_dirs.iter().map(|d| BopScene::open(d)).collect::<Result<_>>()?;
     let obj_ids: Vec<u32> = header.classes.iter().map(|c| c.obj_id).collect();
     let model_points = class_model_points(&config.objects, &obj_ids, config.model_points)?;
-    let mut items = Vec::new();
-    for (s, scene) in scenes.iter().enumerate() {
-        for image_id in scene.image_ids() {
-            let infos = scene.gt_info(image_id);
-            for (g, gt) in scene.gt(image_id).iter().enumerate() {
-                let visib = infos.and_then(|i| i.get(g)).map(|i| i.visib_fract).unwrap_or(1.0);
-                if obj_ids.contains(&gt.obj_id) && visib >= config.min_visib {
-                    items.push(Item { scene: s, image_id, gt_index: g });
-                }
-            }
-        }
-    }
+    let items = index_items(&scenes, &obj_ids, config.min_visib);
     if items.is_empty() {
         return Err(Error::InvalidArgument("no training items: no annotated instance of the bundle's classes".into()));
     }

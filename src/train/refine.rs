@@ -6,7 +6,7 @@
 
 use super::examples::{Augment, PoseExample, pose_example};
 use super::loss::refiner_loss;
-use super::pose::{TrainState, class_model_points, example_tensors, find_scenes, shuffle};
+use super::pose::{Item, TrainState, class_model_points, example_tensors, find_scenes, index_items, shuffle};
 use crate::bundle::{Bundle, POSENET, REFINER};
 use crate::data::bop::BopScene;
 use crate::data::progress::Progress;
@@ -161,18 +161,7 @@ pub fn train_refiner(config: &RefineTrainConfig, out: &Path, progress: bool) -> 
     let scenes: Vec<BopScene> = find_scenes(&config.data)?.iter().map(|d| BopScene::open(d)).collect::<Result<_>>()?;
     let obj_ids: Vec<u32> = header.classes.iter().map(|c| c.obj_id).collect();
     let model_points = class_model_points(&config.objects, &obj_ids, config.model_points)?;
-    let mut items = Vec::new();
-    for (s, scene) in scenes.iter().enumerate() {
-        for image_id in scene.image_ids() {
-            let infos = scene.gt_info(image_id);
-            for (g, gt) in scene.gt(image_id).iter().enumerate() {
-                let visib = infos.and_then(|i| i.get(g)).map(|i| i.visib_fract).unwrap_or(1.0);
-                if obj_ids.contains(&gt.obj_id) && visib >= config.min_visib {
-                    items.push((s, image_id, g));
-                }
-            }
-        }
-    }
+    let items = index_items(&scenes, &obj_ids, config.min_visib);
     if items.is_empty() {
         return Err(Error::InvalidArgument("no training items".into()));
     }
@@ -192,7 +181,7 @@ pub fn train_refiner(config: &RefineTrainConfig, out: &Path, progress: bool) -> 
         let mut bar = Progress::new(&format!("refiner epoch {}/{}", state.epoch + 1, config.epochs), per_epoch as u64, progress);
         bar.advance(state.position as u64);
         while state.position < per_epoch {
-            let (s, image_id, g) = order[state.position];
+            let Item { scene: s, image_id, gt_index: g } = order[state.position];
             let mut rng = SplitMix64::new(config.seed ^ ((state.epoch * per_epoch + state.position) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
             state.position += 1;
             bar.advance(1);
