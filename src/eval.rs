@@ -151,7 +151,8 @@ pub fn evaluate(estimator: &Estimator, dataset: &Path, objects: &Path, options: 
             *ms.entry("total".into()).or_default() += result.total_ms;
             for o in &result.objects {
                 *ms.entry("preprocess".into()).or_default() += o.timings.preprocess_ms;
-                *ms.entry("pose".into()).or_default() += o.timings.pose_ms;
+                *ms.entry("posenet".into()).or_default() += o.timings.posenet_ms;
+                *ms.entry("refine".into()).or_default() += o.timings.refine_ms;
             }
             for (c, gt) in &wanted {
                 let acc = &mut per[*c];

@@ -10,6 +10,7 @@
 
 pub mod bundle;
 pub mod camera;
+pub mod clock;
 #[cfg(all(feature = "native", not(target_arch = "wasm32")))]
 pub mod cli;
 #[cfg(all(feature = "native", not(target_arch = "wasm32")))]

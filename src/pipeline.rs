@@ -14,6 +14,7 @@
 //! [`Estimator::estimate_poses_blocking`] drives the same code to completion.
 
 use crate::bundle::{Bundle, ClassInfo, POSENET, REFINER, SEGNET};
+use crate::clock::now_ms;
 use crate::error::{Error, Result};
 use crate::frame::RgbdFrame;
 use crate::nn::estimate::{EstimateInput, Refinement, estimate_async, image_tensor};
@@ -27,28 +28,6 @@ use crate::weights;
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::future::Future;
-
-/// Milliseconds since an arbitrary origin (monotonic natively; `performance.now()` in browsers).
-pub fn now_ms() -> f64 {
-    #[cfg(target_arch = "wasm32")]
-    {
-        let perf = js_sys::Reflect::get(&js_sys::global(), &"performance".into()).ok();
-        let now = perf.as_ref().and_then(|p| js_sys::Reflect::get(p, &"now".into()).ok());
-        match (perf, now.and_then(|f| f.dyn_into::<js_sys::Function>().ok())) {
-            (Some(p), Some(f)) => f.call0(&p).ok().and_then(|v| v.as_f64()).unwrap_or_else(js_sys::Date::now),
-            _ => js_sys::Date::now(),
-        }
-    }
-    #[cfg(not(target_arch = "wasm32"))]
-    {
-        use std::sync::OnceLock;
-        use std::time::Instant;
-        static START: OnceLock<Instant> = OnceLock::new();
-        START.get_or_init(Instant::now).elapsed().as_secs_f64() * 1000.0
-    }
-}
-#[cfg(target_arch = "wasm32")]
-use wasm_bindgen::JsCast;
 
 /// One object's mask, full frame size. `class` indexes the bundle's class table.
 #[derive(Debug, Clone, PartialEq)]
@@ -111,8 +90,10 @@ impl EstimateOptions {
 pub struct ObjectTimings {
     /// Mask post-processing, box, crop, `choose`, back-projection, tensor upload.
     pub preprocess_ms: f64,
-    /// PoseNet and the refiner iterations, including read-backs.
-    pub pose_ms: f64,
+    /// PoseNet forward and read-back.
+    pub posenet_ms: f64,
+    /// The refiner iterations.
+    pub refine_ms: f64,
 }
 
 /// One detected object and its pose in the camera frame.
@@ -307,7 +288,6 @@ impl Estimator {
             _ => None,
         };
         let est = estimate_async(&self.posenet, refinement, &input).await?;
-        let t2 = now_ms();
         let q = est.pose();
         let pose = Pose { rotation: quaternion_matrix(q.q), translation: q.t };
         Ok(ObjectPose {
@@ -319,7 +299,7 @@ impl Estimator {
             confidence: est.confidence,
             bbox,
             mask_pixels: m.mask.count(),
-            timings: ObjectTimings { preprocess_ms: t1 - t0, pose_ms: t2 - t1 },
+            timings: ObjectTimings { preprocess_ms: t1 - t0, posenet_ms: est.posenet_ms, refine_ms: est.refine_ms },
         })
     }
 }

@@ -92,7 +92,7 @@ fn poses_every_masked_object_of_the_sample() {
         assert!(obj.quaternion[0] >= 0.0);
         assert!(obj.pose.translation.iter().all(|v| v.is_finite()));
         assert!((0.0..=1.0).contains(&obj.confidence));
-        assert!(obj.timings.pose_ms > 0.0);
+        assert!(obj.timings.posenet_ms > 0.0 && obj.timings.refine_ms > 0.0);
     }
     // Deterministic for a seed.
     let again = est.estimate_poses_blocking(&frame, &ProvidedMasks(masks.clone()), &options).unwrap();

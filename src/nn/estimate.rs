@@ -51,6 +51,9 @@ pub struct Estimate {
     pub posenet_pose: QuatPose,
     /// One entry per refiner iteration.
     pub iterations: Vec<RefineStep>,
+    /// Milliseconds in PoseNet (forward and read-back) and in the refiner iterations.
+    pub posenet_ms: f64,
+    pub refine_ms: f64,
 }
 
 impl Estimate {
@@ -260,6 +263,7 @@ fn points_tensor(values: &[f32], n: usize, device: &Device) -> Tensor<3> {
 
 /// Runs PoseNet and `refinement` on one crop (synchronous readback: CPU backends).
 pub fn estimate(posenet: &PoseNet, refinement: Option<Refinement<'_>>, input: &EstimateInput<'_>) -> Result<Estimate> {
+    let start = crate::clock::now_ms();
     let prepared = prepare(posenet, input)?;
     let out = run_posenet(posenet, input, &prepared)?;
     let device = input.image.device();
@@ -267,6 +271,7 @@ pub fn estimate(posenet: &PoseNet, refinement: Option<Refinement<'_>>, input: &E
     let translation = read("PoseNet translation", out.translation)?;
     let confidence = read("PoseNet confidence", out.confidence)?;
     let (which_max, conf, mut pose) = select_best(&rotation, &translation, &confidence, input.points, input.choose)?;
+    let posenet_done = crate::clock::now_ms();
     let posenet_pose = pose;
     let mut iterations = Vec::new();
     if let Some(Refinement { refiner, iterations: k }) = refinement {
@@ -284,7 +289,14 @@ pub fn estimate(posenet: &PoseNet, refinement: Option<Refinement<'_>>, input: &E
             iterations.push(step);
         }
     }
-    Ok(Estimate { which_max, confidence: conf, posenet_pose, iterations })
+    Ok(Estimate {
+        which_max,
+        confidence: conf,
+        posenet_pose,
+        iterations,
+        posenet_ms: posenet_done - start,
+        refine_ms: crate::clock::now_ms() - posenet_done,
+    })
 }
 
 /// [`estimate`] with asynchronous readback (required on WebGPU).
@@ -293,6 +305,7 @@ pub async fn estimate_async(
     refinement: Option<Refinement<'_>>,
     input: &EstimateInput<'_>,
 ) -> Result<Estimate> {
+    let start = crate::clock::now_ms();
     let prepared = prepare(posenet, input)?;
     let out = run_posenet(posenet, input, &prepared)?;
     let device = input.image.device();
@@ -300,6 +313,7 @@ pub async fn estimate_async(
     let translation = read_async("PoseNet translation", out.translation).await?;
     let confidence = read_async("PoseNet confidence", out.confidence).await?;
     let (which_max, conf, mut pose) = select_best(&rotation, &translation, &confidence, input.points, input.choose)?;
+    let posenet_done = crate::clock::now_ms();
     let posenet_pose = pose;
     let mut iterations = Vec::new();
     if let Some(Refinement { refiner, iterations: k }) = refinement {
@@ -317,7 +331,14 @@ pub async fn estimate_async(
             iterations.push(step);
         }
     }
-    Ok(Estimate { which_max, confidence: conf, posenet_pose, iterations })
+    Ok(Estimate {
+        which_max,
+        confidence: conf,
+        posenet_pose,
+        iterations,
+        posenet_ms: posenet_done - start,
+        refine_ms: crate::clock::now_ms() - posenet_done,
+    })
 }
 
 #[cfg(test)]
