@@ -75,6 +75,21 @@ enum Command {
     Train(TrainArgs),
     /// Evaluate a model on annotated BOP scenes: the paper's per-object tables.
     Eval(EvalArgs),
+    /// Estimate the 6D poses of the objects in one RGB-D frame; prints them as JSON.
+    Estimate(EstimateArgs),
+    /// Convert a reference PyTorch checkpoint (`.pth`, zip or legacy pickle, or gzip of one) into
+    /// burn's own weight format (burnpack), gzipped when OUT ends in `.gz`. Prints the network
+    /// and the config that builds it (what `weights::load_bytes` needs) as JSON.
+    Convert {
+        /// The `.pth` / `.pth.gz` checkpoint.
+        input: PathBuf,
+        /// The burnpack file to write (`.gz`: gzipped).
+        output: PathBuf,
+        /// `posenet` (MaskedFusion), `densefusion`, `refiner` or `segnet`; detected from the
+        /// checkpoint's keys when omitted.
+        #[arg(long)]
+        network: Option<String>,
+    },
 }
 
 #[derive(clap::Args)]
@@ -390,6 +405,76 @@ fn init_bundle(args: &InitBundleArgs) -> Result<Vec<u8>> {
     b.to_bytes()
 }
 
+/// `convert`: a reference checkpoint → burnpack. The object / label counts come from the head
+/// shapes; every other width is the reference preset's. The load is strict (every key, shape).
+fn convert_command(input: &Path, output: &Path, network: Option<&str>) -> Result<serde_json::Value> {
+    use crate::nn::NetConfig;
+    use crate::weights::{posenet_from_state_dict, refiner_from_state_dict, save_bytes, segnet_from_state_dict};
+    let dict = crate::weights::pth::read_state_dict(input)?;
+    let has = |key: &str| dict.tensors.contains_key(key);
+    let detected = if has("conv11d.bias") {
+        Some("segnet")
+    } else if has("test.weight") {
+        Some("posenet")
+    } else if has("cnn.model.module.final.0.bias") {
+        Some("densefusion")
+    } else if has("conv3_t.bias") && has("feat.conv5.weight") {
+        Some("refiner")
+    } else {
+        None
+    };
+    let network = network.or(detected).ok_or_else(|| {
+        Error::InvalidWeights(format!("{}: not a known reference checkpoint: pass --network", input.display()))
+    })?;
+    let rows = |key: &str| {
+        dict.tensors.get(key).and_then(|t| t.shape.first().copied()).ok_or_else(|| {
+            Error::InvalidWeights(format!("{}: no `{key}`: not a {network} checkpoint", input.display()))
+        })
+    };
+    let tensors = dict.len();
+    let device = burn::prelude::Device::flex();
+    let (bytes, config) = match network {
+        "posenet" | "densefusion" => {
+            let mut c = if network == "posenet" { NetConfig::reference() } else { NetConfig::reference_densefusion() }.posenet;
+            c.num_objects = rows("conv4_c.bias")?;
+            (save_bytes(&posenet_from_state_dict(dict, &c, &device)?)?, serde_json::to_value(&c))
+        }
+        "refiner" => {
+            let mut c = NetConfig::reference().refiner;
+            c.num_objects = rows("conv3_t.bias")? / 3;
+            (save_bytes(&refiner_from_state_dict(dict, &c, &device)?)?, serde_json::to_value(&c))
+        }
+        "segnet" => {
+            let mut c = NetConfig::reference().segnet;
+            c.num_labels = rows("conv11d.bias")?;
+            (save_bytes(&segnet_from_state_dict(dict, &c, &device)?)?, serde_json::to_value(&c))
+        }
+        other => {
+            return Err(Error::InvalidArgument(format!(
+                "unknown network `{other}` (posenet, densefusion, refiner, segnet)"
+            )));
+        }
+    };
+    let written = if output.extension().is_some_and(|e| e == "gz") {
+        use std::io::Write;
+        let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::best());
+        gz.write_all(&bytes).and_then(|_| gz.finish()).map_err(|e| Error::Io(format!("gzip: {e}")))?
+    } else {
+        bytes.clone()
+    };
+    std::fs::write(output, &written).map_err(|e| Error::Io(format!("{}: {e}", output.display())))?;
+    Ok(json!({
+        "network": network,
+        "detected": detected,
+        "input": input.display().to_string(),
+        "output": output.display().to_string(),
+        "tensors": tensors,
+        "burnpack_bytes": bytes.len(),
+        "file_bytes": written.len(),
+        "config": config.map_err(|e| Error::InvalidArgument(e.to_string()))?,
+    }))
+}
+
 fn run() -> Result<()> {
     let cli = Cli::parse();
     let out = match cli.command {
@@ -402,6 +487,8 @@ fn run() -> Result<()> {
         Command::Render(args) => render_command(&args)?,
         Command::Train(args) => train_command(&args)?,
         Command::Eval(args) => eval_command(&args)?,
+        Command::Estimate(args) => estimate_command(&args)?,
+        Command::Convert { input, output, network } => convert_command(&input, &output, network.as_deref())?,
         Command::Sample => {
             let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples");
             let dir = root.join("lmo-000003");
@@ -520,4 +607,119 @@ fn render_command(a: &RenderArgs) -> Result<serde_json::Value> {
         "split_dir": stats.split_dir,
         "objects": models.iter().map(|m| m.obj_id).collect::<Vec<_>>(),
     }))
+}
+
+#[derive(clap::Args)]
+struct EstimateArgs {
+    /// 8-bit RGB(A) PNG or JPEG.
+    #[arg(long)]
+    rgb: PathBuf,
+    /// 16-bit depth PNG.
+    #[arg(long)]
+    depth: PathBuf,
+    /// Intrinsics JSON: {fx, fy, cx, cy}, {K: [9]}, {cam_K: [9]} or a BOP scene_camera.json.
+    #[arg(long)]
+    intrinsics: PathBuf,
+    /// Metres per depth unit (default: the BOP `depth_scale` of the intrinsics file ÷ 1000, else 0.001).
+    #[arg(long)]
+    depth_scale: Option<f32>,
+    /// Model bundle (default: the embedded default model).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Your own segmentation: a label image whose pixel values are object ids (skips SegNet).
+    #[arg(long)]
+    masks: Option<PathBuf>,
+    /// Refiner iterations (0 = off).
+    #[arg(long, default_value_t = 2)]
+    refine: usize,
+    /// Write the RGB with the posed models' outlines drawn over it.
+    #[arg(long)]
+    overlay: Option<PathBuf>,
+}
+
+/// The embedded default model, when this build has one (`models/default.mfb`).
+fn default_model() -> Option<&'static [u8]> {
+    #[cfg(mf_default_model)]
+    {
+        Some(include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/models/default.mfb")))
+    }
+    #[cfg(not(mf_default_model))]
+    {
+        None
+    }
+}
+
+fn estimate_command(a: &EstimateArgs) -> Result<serde_json::Value> {
+    use crate::pipeline::{EstimateOptions, Estimator, ObjectMask, ProvidedMasks};
+    let bytes = match &a.model {
+        Some(p) => read(p)?,
+        None => default_model()
+            .ok_or_else(|| Error::InvalidArgument("this build has no embedded default model: pass --model BUNDLE".into()))?
+            .to_vec(),
+    };
+    let bundle = crate::bundle::Bundle::from_bytes(&bytes)?;
+    let (intrinsics, bop_scale) = parse_intrinsics_json(&read_text(&a.intrinsics)?, None)?;
+    let scale = a.depth_scale.unwrap_or(bop_scale.map(|s| s as f32 / 1000.0).unwrap_or(0.001));
+    let frame = RgbdFrame::new(RgbImage::decode(&read(&a.rgb)?)?, DepthImage::decode_png(&read(&a.depth)?, scale)?, intrinsics)?;
+    let estimator = Estimator::from_bundle(&bundle, burn::prelude::Device::flex())?;
+    let options = EstimateOptions { refine_iterations: a.refine, ..Default::default() };
+    let result = match &a.masks {
+        Some(p) => {
+            let labels = image::load_from_memory(&read(p)?).map_err(|e| Error::InvalidImage(format!("masks: {e}")))?.to_luma8();
+            let (w, h) = (frame.width() as usize, frame.height() as usize);
+            if (labels.width() as usize, labels.height() as usize) != (w, h) {
+                return Err(Error::SizeMismatch(format!("masks are {}×{}, the frame is {w}×{h}", labels.width(), labels.height())));
+            }
+            let labels = labels.into_raw();
+            let mut masks = Vec::new();
+            for (class, c) in estimator.classes().iter().enumerate() {
+                if c.obj_id < 256 && labels.contains(&(c.obj_id as u8)) {
+                    masks.push(ObjectMask { class, mask: Mask::from_labels(w, h, &labels, c.obj_id as u8)? });
+                }
+            }
+            estimator.estimate_poses_blocking(&frame, &ProvidedMasks(masks), &options)?
+        }
+        None => estimator.estimate_poses_blocking(&frame, &estimator.segmenter()?, &options)?,
+    };
+    if let Some(p) = &a.overlay {
+        overlay(&frame, &bundle, &result, p)?;
+    }
+    serde_json::to_value(&result).map_err(|e| Error::InvalidArgument(e.to_string()))
+}
+
+/// Draws every posed display mesh over the RGB frame: a tinted silhouette with a coloured outline.
+fn overlay(frame: &RgbdFrame, bundle: &crate::bundle::Bundle, result: &crate::pipeline::FrameResult, path: &Path) -> Result<()> {
+    use crate::data::render::raster::{GBuffer, NO_INSTANCE, draw_mesh};
+    const COLOURS: [[u8; 3]; 8] =
+        [[230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200], [245, 130, 48], [145, 30, 180], [70, 240, 240], [240, 50, 230]];
+    let (w, h) = (frame.width() as usize, frame.height() as usize);
+    let mut gb = GBuffer::new(w, h);
+    for (i, o) in result.objects.iter().enumerate() {
+        let Some(mesh) = bundle.mesh(o.obj_id) else { continue };
+        let mesh = mesh?;
+        let verts: Vec<[f64; 3]> = mesh.vertices.iter().map(|v| o.pose.transform_point(v.map(f64::from))).collect();
+        draw_mesh(&mut gb, frame.intrinsics(), 0.01, i as u16 + 1, &verts, &mesh.faces);
+    }
+    let mut img = frame.rgb().data.clone();
+    for r in 0..h {
+        for c in 0..w {
+            let id = gb.instance[r * w + c];
+            if id == NO_INSTANCE {
+                continue;
+            }
+            let edge = [(0i64, 1i64), (1, 0), (0, -1), (-1, 0)].iter().any(|(dr, dc)| {
+                let (rr, cc) = (r as i64 + dr, c as i64 + dc);
+                rr < 0 || cc < 0 || rr >= h as i64 || cc >= w as i64 || gb.instance[rr as usize * w + cc as usize] != id
+            });
+            let colour = COLOURS[(id as usize - 1) % COLOURS.len()];
+            let i = (r * w + c) * 3;
+            for k in 0..3 {
+                img[i + k] = if edge { colour[k] } else { ((img[i + k] as u16 * 3 + colour[k] as u16) / 4) as u8 };
+            }
+        }
+    }
+    image::RgbImage::from_raw(w as u32, h as u32, img)
+        .ok_or_else(|| Error::SizeMismatch("overlay buffer".into()))?
+        .save(path)
+        .map_err(|e| Error::Io(format!("{}: {e}", path.display())))
 }

@@ -1,0 +1,82 @@
+//! The command line end to end: `init-bundle` → `estimate` (with the sample's own masks, an
+//! overlay) → typed errors with exit status 2 on bad input.
+#![cfg(not(target_arch = "wasm32"))]
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_maskedfusion"))
+}
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+#[test]
+fn estimate_on_the_sample_with_its_masks() {
+    let objects = root().join("../shared/objects/lm");
+    assert!(objects.is_dir(), "shared object models not found at {}", objects.display());
+    let dir = std::env::temp_dir().join(format!("mf-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let model = dir.join("lite.mfb");
+    let out = bin().args(["init-bundle", "--objects"]).arg(&objects).arg("--out").arg(&model).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = root().join("samples/lmo-000003");
+    let overlay = dir.join("overlay.png");
+    let out = bin()
+        .arg("estimate")
+        .arg("--rgb")
+        .arg(s.join("rgb.png"))
+        .arg("--depth")
+        .arg(s.join("depth.png"))
+        .arg("--intrinsics")
+        .arg(s.join("camera.json"))
+        .arg("--masks")
+        .arg(s.join("label.png"))
+        .arg("--model")
+        .arg(&model)
+        .arg("--overlay")
+        .arg(&overlay)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let objs = v["objects"].as_array().unwrap();
+    assert_eq!(objs.len(), 8, "one pose per LM-O object of the sample");
+    let names: Vec<&str> = objs.iter().map(|o| o["label"].as_str().unwrap()).collect();
+    assert!(names.contains(&"driller") && names.contains(&"eggbox"));
+    let img = image::open(&overlay).unwrap();
+    assert_eq!((img.width(), img.height()), (640, 480));
+
+    // Bad input: the RGB given as depth (8-bit) is a typed error with exit status 2.
+    let out = bin()
+        .arg("estimate")
+        .arg("--rgb")
+        .arg(s.join("rgb.png"))
+        .arg("--depth")
+        .arg(s.join("label.png"))
+        .arg("--intrinsics")
+        .arg(s.join("camera.json"))
+        .arg("--model")
+        .arg(&model)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("INVALID_IMAGE"));
+    // A foreign model file.
+    let out = bin()
+        .arg("estimate")
+        .arg("--rgb")
+        .arg(s.join("rgb.png"))
+        .arg("--depth")
+        .arg(s.join("depth.png"))
+        .arg("--intrinsics")
+        .arg(s.join("camera.json"))
+        .arg("--model")
+        .arg(s.join("camera.json"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("INVALID_WEIGHTS"));
+}
