@@ -135,7 +135,7 @@ pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Resu
             let x = Tensor::from_data(TensorData::new(planes, [1, 3, ph, pw]), &device);
             let logits = segnet.forward(x)?;
             let target: Vec<i64> = labels.iter().map(|&l| l as i64).collect();
-            let predicted = SegNet::labels(logits.clone().detach()).into_data().try_to_vec::<i64>().unwrap_or_default();
+            let predicted = SegNet::labels(logits.clone().detach()).into_data().try_into_vec_as::<i64>().map_err(|e| Error::Backend(format!("{e:?}")))?;
             let err = predicted.iter().zip(&target).filter(|(a, b)| a != b).count() as f64 / target.len().max(1) as f64;
             let loss = cross_entropy(logits, &target);
             let value = loss.clone().into_data().try_to_vec::<f32>().map_err(|e| Error::Backend(format!("{e:?}")))?[0];
