@@ -187,6 +187,9 @@ struct TrainArgs {
     max_items: Option<usize>,
     #[arg(long)]
     seed: Option<u64>,
+    /// Training device: flex (CPU, default), ndarray, or vulkan / cuda in builds with that feature.
+    #[arg(long)]
+    device: Option<String>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -223,6 +226,9 @@ fn train_command(a: &TrainArgs) -> Result<serde_json::Value> {
         }
         if let Some(x) = a.max_items {
             set("max_items_per_epoch", json!(x));
+        }
+        if let Some(x) = &a.device {
+            set("device", json!(x));
         }
         serde_json::from_value(v).map_err(|e| Error::InvalidArgument(format!("training config: {e}")))
     }
@@ -457,7 +463,7 @@ fn convert_command(input: &Path, output: &Path, network: Option<&str>) -> Result
     };
     let written = if output.extension().is_some_and(|e| e == "gz") {
         use std::io::Write;
-        let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::best());
+        let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
         gz.write_all(&bytes).and_then(|_| gz.finish()).map_err(|e| Error::Io(format!("gzip: {e}")))?
     } else {
         bytes.clone()

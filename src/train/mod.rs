@@ -8,7 +8,30 @@ pub mod refine;
 pub mod seg;
 
 use crate::error::{Error, Result};
+use burn::prelude::Device;
 use std::path::Path;
+
+/// The autodiff device a run trains on: `flex` (default, CPU), `ndarray` (CPU), and, in builds
+/// with the cargo feature of the same name, `vulkan` or `cuda` (the GPU backends burn offers;
+/// e.g. `cargo run --release --features cuda -- train pose --config run.json` with
+/// `"device": "cuda"` on a GPU box).
+pub fn training_device(name: &str) -> Result<Device> {
+    #[allow(deprecated)]
+    let device = match name {
+        "flex" | "" => Device::flex(),
+        "ndarray" => Device::ndarray(),
+        #[cfg(feature = "vulkan")]
+        "vulkan" => Device::vulkan(burn::tensor::DeviceKind::DefaultDevice),
+        #[cfg(feature = "cuda")]
+        "cuda" => Device::cuda(burn::tensor::DeviceIndex::Default),
+        other => {
+            return Err(Error::InvalidArgument(format!(
+                "training device `{other}` is not available in this build (flex, ndarray; vulkan and cuda need the cargo features of that name)"
+            )));
+        }
+    };
+    Ok(device.autodiff())
+}
 
 /// Writes `data` to `dir/name` through a temporary file and a rename, so an interrupted run
 /// never leaves a torn checkpoint.

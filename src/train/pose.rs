@@ -46,6 +46,8 @@ pub struct PoseTrainConfig {
     pub max_items_per_epoch: Option<usize>,
     /// Steps between checkpoints.
     pub checkpoint_every: usize,
+    /// `flex` (CPU, default), `ndarray`, or a GPU backend of the build (see `training_device`).
+    pub device: String,
     pub augment: Augment,
     pub weight: ConfidenceWeight,
 }
@@ -63,6 +65,7 @@ impl Default for PoseTrainConfig {
             model_points: 500,
             min_visib: 0.1,
             max_items_per_epoch: None,
+            device: "flex".into(),
             checkpoint_every: 200,
             augment: Augment::default(),
             weight: ConfidenceWeight::default(),
@@ -193,7 +196,7 @@ pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Re
     let init_bytes = std::fs::read(&config.init).map_err(|e| io(&config.init, e))?;
     let bundle = Bundle::from_bytes(&init_bytes)?;
     let header = bundle.header.clone();
-    let device = Device::flex().autodiff();
+    let device = super::training_device(&config.device)?;
     let mut state: TrainState = match std::fs::read_to_string(out.join("state.json")) {
         Ok(s) => serde_json::from_str(&s).map_err(|e| Error::InvalidArgument(format!("state.json: {e}")))?,
         Err(_) => TrainState::default(),

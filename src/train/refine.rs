@@ -39,6 +39,8 @@ pub struct RefineTrainConfig {
     pub min_visib: f64,
     pub max_items_per_epoch: Option<usize>,
     pub checkpoint_every: usize,
+    /// `flex` (CPU, default), `ndarray`, or a GPU backend of the build (see `training_device`).
+    pub device: String,
     pub augment: Augment,
 }
 
@@ -56,6 +58,7 @@ impl Default for RefineTrainConfig {
             model_points: 500,
             min_visib: 0.1,
             max_items_per_epoch: None,
+            device: "flex".into(),
             checkpoint_every: 200,
             augment: Augment::default(),
         }
@@ -138,7 +141,7 @@ pub fn train_refiner(config: &RefineTrainConfig, out: &Path, progress: bool) -> 
     let init_bytes = std::fs::read(&config.init).map_err(|e| io(&config.init, e))?;
     let bundle = Bundle::from_bytes(&init_bytes)?;
     let header = bundle.header.clone();
-    let device = Device::flex().autodiff();
+    let device = super::training_device(&config.device)?;
     let mut state: TrainState =
         std::fs::read_to_string(out.join("state.json")).ok().and_then(|s| serde_json::from_str(&s).ok()).unwrap_or_default();
     let posenet = weights::load_bytes(

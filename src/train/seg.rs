@@ -32,6 +32,8 @@ pub struct SegTrainConfig {
     pub seed: u64,
     pub max_items_per_epoch: Option<usize>,
     pub checkpoint_every: usize,
+    /// `flex` (CPU, default), `ndarray`, or a GPU backend of the build (see `training_device`).
+    pub device: String,
     pub augment: Augment,
 }
 
@@ -45,6 +47,7 @@ impl Default for SegTrainConfig {
             batch: 4,
             seed: 1,
             max_items_per_epoch: None,
+            device: "flex".into(),
             checkpoint_every: 100,
             augment: Augment { noise_trans: 0.0, ..Augment::default() },
         }
@@ -68,7 +71,7 @@ pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Resu
     let bundle = Bundle::from_bytes(&init_bytes)?;
     let header = bundle.header.clone();
     let factor = header.segmentation_downscale.max(1);
-    let device = Device::flex().autodiff();
+    let device = super::training_device(&config.device)?;
     let mut state: TrainState = std::fs::read_to_string(out.join("state.json"))
         .ok()
         .and_then(|s| serde_json::from_str(&s).ok())
