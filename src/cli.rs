@@ -94,7 +94,8 @@ enum Command {
 
 #[derive(clap::Args)]
 struct EvalArgs {
-    /// A BOP scene, split or dataset folder (the format is detected from `scene_gt.json`).
+    /// A BOP scene/split/dataset folder, a LineMOD (DenseFusion layout) root, or a YCB-Video
+    /// root or video folder: the format is detected from the folder.
     #[arg(long)]
     dataset: PathBuf,
     /// `gt` (annotated masks) or `pipeline` (SegNet).
@@ -103,7 +104,7 @@ struct EvalArgs {
     /// Model bundle.
     #[arg(long)]
     model: PathBuf,
-    /// BOP models folder (default: the nearest `models/` folder at or above the dataset).
+    /// BOP models folder (default: the nearest `models/` folder at or above a BOP dataset).
     #[arg(long)]
     objects: Option<PathBuf>,
     #[arg(long, default_value_t = 2)]
@@ -126,15 +127,7 @@ fn eval_command(a: &EvalArgs) -> Result<serde_json::Value> {
         "pipeline" => MaskSource::Pipeline,
         other => return Err(Error::InvalidArgument(format!("--masks must be gt or pipeline, got `{other}`"))),
     };
-    let objects = match &a.objects {
-        Some(o) => o.clone(),
-        None => a
-            .dataset
-            .ancestors()
-            .map(|d| d.join("models"))
-            .find(|d| d.join("models_info.json").is_file())
-            .ok_or_else(|| Error::InvalidArgument("no models/ folder found above the dataset: pass --objects".into()))?,
-    };
+    let dataset = crate::eval::Dataset::open(&a.dataset, a.objects.as_deref())?;
     let bundle = crate::bundle::Bundle::from_bytes(&read(&a.model)?)?;
     let estimator = crate::pipeline::Estimator::from_bundle(&bundle, burn::prelude::Device::flex())?;
     let options = EvalOptions {
@@ -143,7 +136,7 @@ fn eval_command(a: &EvalArgs) -> Result<serde_json::Value> {
         max_frames: a.max_frames,
         ..Default::default()
     };
-    let report = evaluate(&estimator, &a.dataset, &objects, &options)?;
+    let report = evaluate(&estimator, &dataset, &a.dataset.display().to_string(), &options)?;
     let md = report.markdown();
     eprintln!("{md}");
     if let Some(p) = &a.markdown {

@@ -104,28 +104,152 @@ impl Default for EvalOptions {
     }
 }
 
-/// Evaluates `estimator` on the BOP scenes under `dataset`, with models from `objects`.
-pub fn evaluate(estimator: &Estimator, dataset: &Path, objects: &Path, options: &EvalOptions) -> Result<Report> {
-    let scenes = crate::train::pose::find_scenes(&[dataset.to_path_buf()])?;
+/// An annotated dataset in one of the supported layouts, detected from its folder.
+pub enum Dataset {
+    /// BOP scenes (`scene_gt.json`; also the lmo-dev variant with `label/`), with a BOP models folder.
+    Bop { scenes: Vec<std::path::PathBuf>, objects: std::path::PathBuf },
+    /// LineMOD as preprocessed for DenseFusion (`data/NN/gt.yml`, `models/obj_NN.ply`): the test split.
+    Linemod(crate::data::linemod::Linemod),
+    /// YCB-Video frames of one or more video folders (`NNNNNN-meta.mat`), with `models/<class>/points.xyz`
+    /// under `models` (class folders in `cls_indexes` order, 1-based).
+    Ycb { videos: Vec<crate::data::ycb::YcbVideo>, models: std::path::PathBuf },
+}
+
+/// One frame of a [`Dataset`].
+#[derive(Debug, Clone, Copy)]
+enum FrameRef {
+    Bop(usize, u32),
+    Linemod(u32, u32),
+    Ycb(usize, u32),
+}
+
+impl Dataset {
+    /// Detects the layout of `dir`: BOP (a `scene_gt.json` at or below it), LineMOD (`data/NN/gt.yml`
+    /// and `models/`), or YCB-Video (`*-meta.mat` files in it or in its `data/*` folders).
+    /// `objects` is the BOP models folder (default: the nearest `models/` at or above `dir`).
+    pub fn open(dir: &Path, objects: Option<&Path>) -> Result<Dataset> {
+        let has_meta = |d: &Path| {
+            std::fs::read_dir(d).map(|r| r.flatten().any(|e| e.file_name().to_string_lossy().ends_with("-meta.mat"))).unwrap_or(false)
+        };
+        if dir.join("data").is_dir() && dir.join("models").is_dir() {
+            let data = dir.join("data");
+            let lm = std::fs::read_dir(&data).map(|r| r.flatten().any(|e| e.path().join("gt.yml").is_file())).unwrap_or(false);
+            if lm {
+                return Ok(Dataset::Linemod(crate::data::linemod::Linemod::open(dir)?));
+            }
+            let mut videos: Vec<std::path::PathBuf> =
+                std::fs::read_dir(&data).map_err(|e| Error::Io(e.to_string()))?.flatten().map(|e| e.path()).filter(|p| has_meta(p)).collect();
+            videos.sort();
+            if !videos.is_empty() {
+                let videos = videos.iter().map(|v| crate::data::ycb::YcbVideo::open(v)).collect::<Result<_>>()?;
+                return Ok(Dataset::Ycb { videos, models: dir.join("models") });
+            }
+        }
+        if has_meta(dir) {
+            let models = dir
+                .ancestors()
+                .map(|d| d.join("models"))
+                .find(|d| d.is_dir())
+                .ok_or_else(|| Error::InvalidArgument("no models/ folder above the YCB video".into()))?;
+            return Ok(Dataset::Ycb { videos: vec![crate::data::ycb::YcbVideo::open(dir)?], models });
+        }
+        let scenes = crate::train::pose::find_scenes(&[dir.to_path_buf()])?;
+        let objects = match objects {
+            Some(o) => o.to_path_buf(),
+            None => dir
+                .ancestors()
+                .map(|d| d.join("models"))
+                .find(|d| d.join("models_info.json").is_file())
+                .ok_or_else(|| Error::InvalidArgument("no models/ folder found above the dataset: pass --objects".into()))?,
+        };
+        Ok(Dataset::Bop { scenes, objects })
+    }
+
+    /// `count` evenly strided model points (metres) of each object id.
+    fn model_points(&self, ids: &[u32], count: usize) -> Result<Vec<Vec<[f64; 3]>>> {
+        let stride = |pts: Vec<[f64; 3]>| -> Vec<[f64; 3]> {
+            if pts.len() <= count { pts } else { (0..count).map(|i| pts[i * pts.len() / count]).collect() }
+        };
+        match self {
+            Dataset::Bop { objects, .. } => {
+                let models = load_models(objects, Some(ids))?;
+                Ok(ids
+                    .iter()
+                    .map(|id| models.iter().find(|m| m.obj_id == *id).map(|m| stride(m.mesh.points_f64())).unwrap_or_default())
+                    .collect())
+            }
+            Dataset::Linemod(lm) => ids.iter().map(|&id| Ok(stride(lm.model(id)?.mesh.points_f64()))).collect(),
+            Dataset::Ycb { models, .. } => {
+                let mut classes: Vec<std::path::PathBuf> = std::fs::read_dir(models)
+                    .map_err(|e| Error::Io(format!("{}: {e}", models.display())))?
+                    .flatten()
+                    .map(|e| e.path())
+                    .filter(|p| p.join("points.xyz").is_file())
+                    .collect();
+                classes.sort();
+                ids.iter()
+                    .map(|&id| {
+                        let dir = classes.get((id as usize).wrapping_sub(1)).ok_or_else(|| Error::InvalidArgument(format!("no YCB model for class {id}")))?;
+                        Ok(stride(crate::data::ycb::read_points_xyz(&dir.join("points.xyz"))?))
+                    })
+                    .collect()
+            }
+        }
+    }
+
+    fn frames(&self) -> Result<Vec<FrameRef>> {
+        let mut out = Vec::new();
+        match self {
+            Dataset::Bop { scenes, .. } => {
+                for (i, d) in scenes.iter().enumerate() {
+                    out.extend(BopScene::open(d)?.image_ids().into_iter().map(|id| FrameRef::Bop(i, id)));
+                }
+            }
+            Dataset::Linemod(lm) => {
+                for obj in lm.objects()? {
+                    let seq = lm.sequence(obj)?;
+                    out.extend(seq.frames(crate::data::linemod::Split::Test)?.into_iter().map(|f| FrameRef::Linemod(obj, f)));
+                }
+            }
+            Dataset::Ycb { videos, .. } => {
+                for (i, v) in videos.iter().enumerate() {
+                    out.extend(v.frames()?.into_iter().map(|f| FrameRef::Ycb(i, f)));
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    fn sample(&self, f: FrameRef, cache: &mut Option<(usize, BopScene)>) -> Result<crate::data::bop::Sample> {
+        match (self, f) {
+            (Dataset::Bop { scenes, .. }, FrameRef::Bop(i, id)) => {
+                if cache.as_ref().is_none_or(|(c, _)| *c != i) {
+                    *cache = Some((i, BopScene::open(&scenes[i])?));
+                }
+                cache.as_ref().map(|(_, s)| s.sample(id)).unwrap_or_else(|| Err(Error::InvalidArgument("scene".into())))
+            }
+            (Dataset::Linemod(lm), FrameRef::Linemod(obj, frame)) => lm.sequence(obj)?.sample(frame),
+            (Dataset::Ycb { videos, .. }, FrameRef::Ycb(i, frame)) => videos[i].sample(frame),
+            _ => Err(Error::InvalidArgument("frame of another dataset".into())),
+        }
+    }
+}
+
+/// Evaluates `estimator` on `dataset`.
+pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &EvalOptions) -> Result<Report> {
     let classes = estimator.classes().to_vec();
     let ids: Vec<u32> = classes.iter().map(|c| c.obj_id).collect();
-    let models = load_models(objects, Some(&ids))?;
-    let points: Vec<Vec<[f64; 3]>> = ids
-        .iter()
-        .map(|id| {
-            models.iter().find(|m| m.obj_id == *id).map(|m| m.mesh.subsample(options.model_points).iter().map(|p| p.map(f64::from)).collect()).unwrap_or_default()
-        })
-        .collect();
+    let points = dataset.model_points(&ids, options.model_points)?;
     let mut per: Vec<Acc> = (0..classes.len()).map(|_| Acc::default()).collect();
     let mut ms: BTreeMap<String, f64> = BTreeMap::new();
     let mut frames = 0usize;
-    'scenes: for dir in &scenes {
-        let scene = BopScene::open(dir)?;
-        for image_id in scene.image_ids() {
-            if options.max_frames.is_some_and(|m| frames >= m) {
-                break 'scenes;
-            }
-            let sample = scene.sample(image_id)?;
+    let mut cache = None;
+    for f in dataset.frames()? {
+        if options.max_frames.is_some_and(|m| frames >= m) {
+            break;
+        }
+        {
+            let sample = dataset.sample(f, &mut cache)?;
             let frame = sample.frame()?;
             let wanted: Vec<_> = sample
                 .objects
@@ -177,7 +301,7 @@ pub fn evaluate(estimator: &Estimator, dataset: &Path, objects: &Path, options: 
         }
     }
     if frames == 0 {
-        return Err(Error::InvalidArgument(format!("{}: no frame with an object of the model's classes", dataset.display())));
+        return Err(Error::InvalidArgument(format!("{name}: no frame with an object of the model's classes")));
     }
     for v in ms.values_mut() {
         *v /= frames as f64;
@@ -196,7 +320,7 @@ pub fn evaluate(estimator: &Estimator, dataset: &Path, objects: &Path, options: 
     }
     let curve_mm = (0..=100).map(|mm| metrics::fraction_below(&all.adds, mm as f64 / 1000.0 + 1e-12)).collect();
     Ok(Report {
-        dataset: dataset.display().to_string(),
+        dataset: name.to_string(),
         masks: options.masks,
         frames,
         objects: rows,

@@ -1,0 +1,70 @@
+//! `eval` on the 20 real LM-O frames: every annotated instance at least 10 % visible is
+//! evaluated once (counts checked against `scene_gt_info.json` independently), the JSON report
+//! has the fields scripts rely on, and the Markdown table has one row per object plus `all`.
+#![cfg(not(target_arch = "wasm32"))]
+
+use burn::prelude::*;
+use maskedfusion::bundle::{Bundle, BundleBuilder, POSENET, REFINER};
+use maskedfusion::eval::{Dataset, EvalOptions, MaskSource, evaluate};
+use maskedfusion::nn::{NetConfig, PoseNet, PoseRefineNet};
+use maskedfusion::pipeline::Estimator;
+use maskedfusion::{cli, weights};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+fn shared() -> PathBuf {
+    let dir = std::env::var("MF_SHARED").map(PathBuf::from).unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared"));
+    assert!(dir.join("data/lmo-dev").is_dir(), "shared data not found at {} (set MF_SHARED)", dir.display());
+    dir
+}
+
+#[test]
+fn evaluates_every_visible_instance_of_lmo_dev() {
+    let objects = shared().join("objects/lm");
+    let classes = cli::bop_classes(&objects).unwrap();
+    let mut config = NetConfig::lite();
+    config.posenet.num_objects = classes.len();
+    config.refiner.num_objects = classes.len();
+    let d = Device::flex();
+    let bytes = BundleBuilder::new(config.clone(), classes.clone(), config.posenet.num_points, "test")
+        .section(POSENET, &weights::save_bytes(&PoseNet::new(&config.posenet, &d).unwrap()).unwrap())
+        .unwrap()
+        .section(REFINER, &weights::save_bytes(&PoseRefineNet::new(&config.refiner, &d).unwrap()).unwrap())
+        .unwrap()
+        .to_bytes()
+        .unwrap();
+    let est = Estimator::from_bundle(&Bundle::from_bytes(&bytes).unwrap(), d).unwrap();
+    let lmo = shared().join("data/lmo-dev");
+    let dataset = Dataset::open(&lmo, Some(&objects)).unwrap();
+    assert!(matches!(dataset, Dataset::Bop { .. }));
+    let report = evaluate(&est, &dataset, "lmo-dev", &EvalOptions { masks: MaskSource::Gt, ..Default::default() }).unwrap();
+
+    // Independent count: instances with visib_fract ≥ 0.1 per object id.
+    let info: BTreeMap<String, Vec<serde_json::Value>> =
+        serde_json::from_str(&std::fs::read_to_string(lmo.join("scene_gt_info.json")).unwrap()).unwrap();
+    let gt: BTreeMap<String, Vec<serde_json::Value>> = serde_json::from_str(&std::fs::read_to_string(lmo.join("scene_gt.json")).unwrap()).unwrap();
+    let mut want: BTreeMap<u64, usize> = BTreeMap::new();
+    for (frame, list) in &gt {
+        for (g, inst) in list.iter().enumerate() {
+            if info[frame][g]["visib_fract"].as_f64().unwrap() >= 0.1 {
+                *want.entry(inst["obj_id"].as_u64().unwrap()).or_default() += 1;
+            }
+        }
+    }
+    assert_eq!(report.frames, 20);
+    for row in &report.objects {
+        assert_eq!(row.count, want[&(row.obj_id.unwrap() as u64)], "{}", row.name);
+        assert_eq!(row.missed, 0, "every masked instance gets a pose");
+        assert!((0.0..=1.0).contains(&row.add_01d) && (0.0..=1.0).contains(&row.auc_adds));
+    }
+    assert_eq!(report.overall.count, want.values().sum::<usize>());
+    let json = serde_json::to_value(&report).unwrap();
+    for k in ["add_01d", "auc_adds", "lt_2cm", "mean_err_m", "count"] {
+        assert!(json["overall"][k].is_number(), "{k}");
+    }
+    for k in ["preprocess", "posenet", "refine", "total"] {
+        assert!(json["ms"][k].as_f64().unwrap() > 0.0, "{k} ms");
+    }
+    assert_eq!(report.curve_mm.len(), 101);
+    assert_eq!(report.markdown().lines().filter(|l| l.starts_with("| ")).count(), 2 + report.objects.len());
+}
