@@ -27,3 +27,6 @@ echo "== browser tests (headless Chromium, wasm32)"
 export WASM_BINDGEN_TEST_TIMEOUT=600 WASM_BINDGEN_TEST_DRIVER_TIMEOUT=120
 export CHROMEDRIVER=/usr/bin/chromedriver
 wasm-pack test --headless --chrome --chromedriver /usr/bin/chromedriver --release -- --test web
+
+echo "== JS SDK (pkg/: browser tests in headless Chromium, then npm pack → Vite app)"
+bash scripts/test-js.sh

@@ -1,0 +1,203 @@
+/** {@link MaskedFusion}: one loaded model on one backend, serving many frames. */
+
+import { LocalEngine, type Engine } from './engine.js';
+import { MaskedFusionError, toMaskedFusionError } from './errors.js';
+import type { ByteProgress } from './fetch.js';
+import { bindFrame, readFrame, type FrameRequest, type ModelInfo, type PreparedFrame } from './inputs.js';
+import { readIntrinsics } from './intrinsics.js';
+import { loadModel } from './model.js';
+import { SerialQueue } from './queue.js';
+import type {
+  Backend,
+  BackendPreference,
+  CreateOptions,
+  DepthInput,
+  EstimateOptions,
+  IntrinsicsInput,
+  LoadPhase,
+  LoadProgress,
+  ObjectClass,
+  PinholeIntrinsics,
+  PoseResult,
+  RgbInput,
+} from './types.js';
+import { resolveWasmUrl } from './wasm-url.js';
+import { WorkerConnection, WorkerEngine } from './worker-client.js';
+
+const BACKENDS: readonly BackendPreference[] = ['auto', 'webgpu', 'cpu'];
+
+function disposedError(): MaskedFusionError {
+  return new MaskedFusionError('DISPOSED', 'this estimator was disposed');
+}
+
+/** A progress callback for one phase; a throwing user callback is reported, never fatal. */
+function reporter(onProgress: ((p: LoadProgress) => void) | undefined, phase: LoadPhase): ByteProgress {
+  return (loaded, total) => {
+    try {
+      onProgress?.({ phase, loaded, total });
+    } catch (e) {
+      (globalThis as { reportError?: (e: unknown) => void }).reportError?.(e);
+    }
+  };
+}
+
+/** Loads the wasm module here, or starts a worker and loads it there. */
+async function startRuntime(worker: boolean, wasmUrl: string, onBytes: ByteProgress) {
+  if (worker) return { kind: 'worker' as const, connection: await WorkerConnection.start(wasmUrl, onBytes) };
+  const { loadWasm } = await import('./wasm.js');
+  return { kind: 'local' as const, wasm: await loadWasm(wasmUrl, onBytes) };
+}
+
+/**
+ * A MaskedFusion 6D pose estimator: one model on one backend. Create it once with
+ * {@link MaskedFusion.create}, call {@link MaskedFusion.estimatePoses} per frame, and
+ * {@link MaskedFusion.dispose} it when done.
+ *
+ * ```ts
+ * const est = await MaskedFusion.create({ model: '/models/lm.mfb', backend: 'auto' });
+ * const { objects } = await est.estimatePoses(imageData, { data: depthU16, width, height, scale: 0.001 }, { fx, fy, cx, cy });
+ * ```
+ */
+export class MaskedFusion {
+  /** The backend that actually runs (`'auto'` resolves to one of these). */
+  readonly backend: Backend;
+  /** Why `backend: 'auto'` fell back to the CPU; `undefined` when it did not. */
+  readonly fallbackReason: string | undefined;
+  /** Whether the networks run in a Web Worker. */
+  readonly inWorker: boolean;
+  #engine: Engine;
+  #model: ModelInfo;
+  #queue = new SerialQueue();
+  #disposing: Promise<void> | undefined;
+
+  private constructor(engine: Engine, inWorker: boolean) {
+    this.#engine = engine;
+    this.#model = { classes: engine.info.classes, hasSegmentation: engine.info.hasSegmentation };
+    this.backend = engine.info.backend;
+    this.fallbackReason = engine.info.fallbackReason;
+    this.inWorker = inWorker;
+  }
+
+  /**
+   * Downloads the model (with progress), compiles the wasm module (concurrently) and loads the
+   * networks on the backend. Rejects with `BACKEND_UNAVAILABLE` for `backend: 'webgpu'` without
+   * WebGPU, `INVALID_WEIGHTS` for bytes that are not a valid bundle, `NO_DEFAULT_MODEL`,
+   * `NETWORK`, `WORKER` or `INVALID_ARGUMENT`.
+   */
+  static async create(options: CreateOptions): Promise<MaskedFusion> {
+    if (typeof options !== 'object' || options === null || options.model === undefined) {
+      throw new MaskedFusionError('INVALID_ARGUMENT', "create needs {model: URL | ArrayBuffer | Uint8Array | 'default', ...}");
+    }
+    const backend = options.backend ?? 'auto';
+    if (!BACKENDS.includes(backend)) {
+      throw new MaskedFusionError('INVALID_ARGUMENT', `backend must be 'auto', 'webgpu' or 'cpu', got '${String(backend)}'`);
+    }
+    const worker = options.worker === true;
+    const runtime = startRuntime(worker, resolveWasmUrl(options.wasmUrl), reporter(options.onProgress, 'compile'));
+    const model = loadModel(options.model, options.cache === true, reporter(options.onProgress, 'download'));
+    let rt: Awaited<typeof runtime>;
+    let m: Awaited<typeof model>;
+    try {
+      [rt, m] = await Promise.all([runtime, model]);
+    } catch (e) {
+      // Reject at the first failure; a worker that still starts is ended when it does.
+      runtime.then((r) => r.kind === 'worker' && r.connection.terminate(), () => undefined);
+      throw toMaskedFusionError(e);
+    }
+    const init = reporter(options.onProgress, 'init');
+    init(0, 1);
+    let engine: Engine;
+    if (rt.kind === 'worker') {
+      try {
+        engine = await WorkerEngine.create(rt.connection, m === 'default' ? m : m.bytes, m !== 'default' && m.owned, backend);
+      } catch (e) {
+        rt.connection.terminate();
+        throw toMaskedFusionError(e);
+      }
+    } else {
+      engine = await LocalEngine.create(rt.wasm, m === 'default' ? m : m.bytes, backend);
+    }
+    init(1, 1);
+    return new MaskedFusion(engine, worker);
+  }
+
+  /** {@link MaskedFusion.create} with `worker: true`. */
+  static createInWorker(options: Omit<CreateOptions, 'worker'>): Promise<MaskedFusion> {
+    return MaskedFusion.create({ ...options, worker: true });
+  }
+
+  /** The model's object classes. */
+  classes(): ObjectClass[] {
+    return this.#model.classes.map((c) => ({ ...c }));
+  }
+
+  /** Whether the model can segment frames itself (else pass `options.masks`). */
+  get hasSegmentation(): boolean {
+    return this.#model.hasSegmentation;
+  }
+
+  /** Whether {@link MaskedFusion.dispose} was called. */
+  get disposed(): boolean {
+    return this.#disposing !== undefined;
+  }
+
+  /**
+   * Estimates the 6D pose of every object in one RGB-D frame. Every input is checked (and copied)
+   * before any work, so the caller may reuse its buffers as soon as this returns; bad input
+   * rejects with a {@link MaskedFusionError} (`SIZE_MISMATCH`, `INVALID_DEPTH`,
+   * `INVALID_INTRINSICS`, `INVALID_IMAGE`, `INVALID_MASK`, `INVALID_ARGUMENT`). Calls made
+   * while another runs wait for it: they run one at a time, in call order.
+   */
+  async estimatePoses(rgb: RgbInput, depth: DepthInput, intrinsics: IntrinsicsInput, options?: EstimateOptions): Promise<PoseResult> {
+    if (this.disposed) throw disposedError();
+    let frame: PreparedFrame;
+    try {
+      frame = readFrame(rgb, depth, intrinsics, options);
+    } catch (e) {
+      throw toMaskedFusionError(e);
+    }
+    return this._estimatePrepared(frame);
+  }
+
+  /** @internal Runs a frame that {@link readFrame} already checked. */
+  async _estimatePrepared(frame: PreparedFrame): Promise<PoseResult> {
+    if (this.disposed) throw disposedError();
+    let req: FrameRequest | null;
+    try {
+      req = bindFrame(frame, this.#model);
+    } catch (e) {
+      throw toMaskedFusionError(e);
+    }
+    return this.#queue.run(async () => {
+      if (this.disposed) throw disposedError();
+      if (req === null) return { objects: [], segmentationMs: 0, totalMs: 0 };
+      return this.#engine.estimate(req);
+    });
+  }
+
+  /**
+   * The column-major WebGL/three.js projection matrix for drawing over a `width × height` image
+   * taken with `intrinsics` (the wasm `projectionFromIntrinsics`); pair it with
+   * {@link ObjectPose.glModelMatrix}.
+   */
+  async cameraProjection(intrinsics: IntrinsicsInput, width: number, height: number, near = 0.01, far = 100): Promise<Float32Array> {
+    if (this.disposed) throw disposedError();
+    let k: PinholeIntrinsics;
+    try {
+      k = readIntrinsics(intrinsics);
+    } catch (e) {
+      throw toMaskedFusionError(e);
+    }
+    return this.#engine.projection(k, width, height, near, far);
+  }
+
+  /**
+   * Frees the model (and ends the worker). Safe to call more than once; every later call of the
+   * estimator rejects with `DISPOSED`. A running estimate finishes first; queued ones reject with
+   * `DISPOSED`. Resolves once the memory is released.
+   */
+  dispose(): Promise<void> {
+    this.#disposing ??= this.#queue.drain().then(() => this.#engine.dispose());
+    return this.#disposing;
+  }
+}

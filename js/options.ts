@@ -1,0 +1,54 @@
+/**
+ * {@link EstimateOptions} → the wasm API's options (serde camelCase JSON of the Rust
+ * `EstimateOptions`) plus the masks, with the same range checks as the Rust side.
+ */
+
+import { fail } from './errors.js';
+import type { EstimateOptions, MasksInput } from './types.js';
+
+/** The options the wasm module reads; absent fields take the Rust defaults. */
+export interface WasmOptions {
+  refineIterations?: number;
+  classes?: number[] | null;
+  minPixels?: number;
+  seed?: number;
+}
+
+const KNOWN_KEYS: ReadonlySet<string> = new Set(['refineIterations', 'classes', 'masks', 'minPixels', 'seed']);
+const MAX_REFINE_ITERATIONS = 32;
+
+function isCount(v: unknown): v is number {
+  return typeof v === 'number' && Number.isSafeInteger(v) && v >= 0;
+}
+
+/** Splits and checks the options. */
+export function readOptions(options: EstimateOptions | undefined): { wasm: WasmOptions; masks: MasksInput | undefined } {
+  if (options === undefined || options === null) return { wasm: {}, masks: undefined };
+  if (typeof options !== 'object' || Array.isArray(options)) fail('INVALID_ARGUMENT', 'options must be an object');
+  for (const key of Object.keys(options)) {
+    if (!KNOWN_KEYS.has(key)) fail('INVALID_ARGUMENT', `unknown option '${key}' (known: ${[...KNOWN_KEYS].join(', ')})`);
+  }
+  const wasm: WasmOptions = {};
+  const { refineIterations, classes, minPixels, seed } = options;
+  if (refineIterations !== undefined) {
+    if (!isCount(refineIterations) || refineIterations > MAX_REFINE_ITERATIONS) {
+      fail('INVALID_ARGUMENT', `refineIterations must be an integer in 0..=${MAX_REFINE_ITERATIONS} (got ${String(refineIterations)})`);
+    }
+    wasm.refineIterations = refineIterations;
+  }
+  if (classes !== undefined && classes !== null) {
+    if (!Array.isArray(classes) || !classes.every((c) => isCount(c) && c <= 0xffff_ffff)) {
+      fail('INVALID_ARGUMENT', 'classes must be an array of object ids (non-negative integers) or null');
+    }
+    wasm.classes = [...classes];
+  }
+  if (minPixels !== undefined) {
+    if (!isCount(minPixels) || minPixels < 1) fail('INVALID_ARGUMENT', `minPixels must be an integer ≥ 1 (got ${String(minPixels)})`);
+    wasm.minPixels = minPixels;
+  }
+  if (seed !== undefined) {
+    if (!isCount(seed)) fail('INVALID_ARGUMENT', `seed must be a non-negative safe integer (got ${String(seed)})`);
+    wasm.seed = seed;
+  }
+  return { wasm, masks: options.masks };
+}

@@ -1,0 +1,267 @@
+/**
+ * The public data types: what goes into {@link MaskedFusion.create} and
+ * {@link MaskedFusion.estimatePoses}, and what comes out.
+ *
+ * Conventions (the same as the Rust library): metres; the OpenCV camera frame (x right, y down,
+ * z forward, pixel centres at integer coordinates); `x_cam = R·x_model + t`; quaternions
+ * `(w, x, y, z)` with `w ≥ 0`.
+ */
+
+/** A compute backend that actually runs. */
+export type Backend = 'webgpu' | 'cpu';
+
+/**
+ * The backend asked for: `'webgpu'` (rejects with `BACKEND_UNAVAILABLE` where WebGPU cannot
+ * start, never falls back), `'cpu'` (WebAssembly), or `'auto'` (WebGPU when an adapter is
+ * available, else the CPU; {@link MaskedFusion.fallbackReason} then says why).
+ */
+export type BackendPreference = 'auto' | Backend;
+
+/** A stage of {@link MaskedFusion.create}. */
+export type LoadPhase = 'download' | 'compile' | 'init';
+
+/**
+ * Progress of {@link MaskedFusion.create}. `download`: bytes of the model; `compile`: bytes of the
+ * wasm module, streamed into the compiler; `init`: 0 of 1 when the networks start loading onto the
+ * backend, 1 of 1 when they are ready. `download` and `compile` run concurrently, so their events
+ * interleave; `init` comes last.
+ */
+export interface LoadProgress {
+  phase: LoadPhase;
+  /** Bytes (or steps) done. */
+  loaded: number;
+  /** Bytes (or steps) in all; `undefined` when the server did not say (no `Content-Length`). */
+  total: number | undefined;
+}
+
+/**
+ * Where the model bundle comes from: a URL (fetched with progress; relative URLs resolve against
+ * the page), its bytes, or `'default'`: the model embedded in the wasm build (rejects with
+ * `NO_DEFAULT_MODEL` while no model ships). A file really called `default` needs `'./default'`.
+ */
+export type ModelSource = string | URL | ArrayBuffer | Uint8Array;
+
+/** Options of {@link MaskedFusion.create}. */
+export interface CreateOptions {
+  /** The model bundle (see {@link ModelSource}). */
+  model: ModelSource;
+  /** Default `'auto'`. */
+  backend?: BackendPreference;
+  /** Called while the model downloads, the wasm compiles and the networks load. */
+  onProgress?: (progress: LoadProgress) => void;
+  /** Run the networks in a module Web Worker, keeping the page responsive. Default `false`. */
+  worker?: boolean;
+  /**
+   * Where `maskedfusion_bg.wasm` is; default: next to the SDK (`./wasm/maskedfusion_bg.wasm`
+   * relative to its module, which bundlers such as Vite rewrite to the emitted asset). The first
+   * estimator on a thread decides: later ones share its wasm instance.
+   */
+  wasmUrl?: string | URL;
+  /**
+   * Keep downloaded models in the browser's Cache API (cache `maskedfusion-models`, keyed by URL)
+   * and read them from there next time. Default `false`. Use versioned URLs: a cached model is not
+   * revalidated. See {@link clearModelCache}.
+   */
+  cache?: boolean;
+}
+
+/** Interleaved 8-bit pixels, row-major, row 0 at the top. */
+export interface RgbPixels {
+  /** `width × height × channels` bytes. */
+  data: Uint8Array | Uint8ClampedArray;
+  width: number;
+  height: number;
+  /** 3 (RGB) or 4 (RGBA; alpha is ignored). */
+  channels: 3 | 4;
+}
+
+/**
+ * A colour image. DOM images are read through a 2D canvas at their natural size (an
+ * `HTMLImageElement` must have finished loading: `await img.decode()` first); the browser's
+ * colour management and alpha premultiplication apply, which leaves opaque sRGB images exact.
+ */
+export type RgbInput =
+  | RgbPixels
+  | ImageData
+  | ImageBitmap
+  | HTMLImageElement
+  | HTMLCanvasElement
+  | OffscreenCanvas;
+
+/** 16-bit depth, e.g. a decoded depth PNG or a depth-sensor frame. 0 = no reading. */
+export interface DepthUint16 {
+  /** `width × height` values, row-major. */
+  data: Uint16Array;
+  width: number;
+  height: number;
+  /** Metres per unit (0.001 for millimetres). */
+  scale: number;
+}
+
+/** Depth in metres. 0 = no reading; NaN, infinities and negative values are rejected. */
+export interface DepthMetres {
+  /** `width × height` values, row-major. */
+  data: Float32Array;
+  width: number;
+  height: number;
+}
+
+/**
+ * The shape of WebXR's `XRCPUDepthInformation`: raw values times `rawValueToMeters`. An
+ * `ArrayBuffer` holds 16-bit values (`'luminance-alpha'` / `'unsigned-short'` formats) or 32-bit
+ * floats (`'float32'`), told apart by its length. The depth must be registered to the colour
+ * image and have its size: WebXR's depth buffer usually needs resampling first.
+ */
+export interface XRDepthLike {
+  data: ArrayBuffer | Uint16Array | Float32Array;
+  width: number;
+  height: number;
+  rawValueToMeters: number;
+}
+
+/** A depth image of the colour image's size, aligned with it pixel for pixel. */
+export type DepthInput = DepthUint16 | DepthMetres | XRDepthLike;
+
+/** OpenCV pinhole intrinsics in pixels (pixel centres at integers). */
+export interface PinholeIntrinsics {
+  fx: number;
+  fy: number;
+  cx: number;
+  cy: number;
+}
+
+/** The row-major 3×3 camera matrix `[fx, 0, cx, 0, fy, cy, 0, 0, 1]` (no skew). */
+export interface MatrixIntrinsics {
+  K: ArrayLike<number>;
+}
+
+/** A pixel rectangle, as WebXR's `XRViewport`. */
+export interface Viewport {
+  x: number;
+  y: number;
+  width: number;
+  height: number;
+}
+
+/**
+ * A WebGL/WebXR perspective projection (column-major, e.g. `XRView.projectionMatrix`) and the
+ * viewport the image fills; the viewport must have the colour image's size.
+ */
+export interface ProjectionIntrinsics {
+  projectionMatrix: ArrayLike<number>;
+  viewport: Viewport;
+}
+
+/** Camera intrinsics in any of the accepted forms. */
+export type IntrinsicsInput = PinholeIntrinsics | MatrixIntrinsics | ProjectionIntrinsics;
+
+/** One object's mask, of the colour image's size; nonzero = inside. */
+export interface ObjectMaskInput {
+  /** The object id (see {@link ObjectClass.objId}). */
+  classId: number;
+  /** `width × height` bytes, row-major. */
+  data: Uint8Array | Uint8ClampedArray;
+  width: number;
+  height: number;
+}
+
+/**
+ * A label image: pixel value = object id, 0 = background. Values the model has no class for are
+ * ignored (datasets label more objects than a model may know).
+ */
+export interface LabelImageInput {
+  /** `width × height` values, row-major. */
+  labels: Uint8Array | Uint8ClampedArray | Uint16Array;
+  width: number;
+  height: number;
+}
+
+/** Caller-supplied segmentation: per-object masks, or one label image. */
+export type MasksInput = ObjectMaskInput[] | LabelImageInput;
+
+/** Options of {@link MaskedFusion.estimatePoses}. Unknown keys are rejected (`INVALID_ARGUMENT`). */
+export interface EstimateOptions {
+  /** Refiner iterations, 0..=32 (0 = off). Default 2. */
+  refineIterations?: number;
+  /** Only these object ids; `null`/absent = every class. */
+  classes?: number[] | null;
+  /**
+   * Masks from your own detector or dataset; absent = the model's SegNet segments the frame
+   * (models without one then reject with `INVALID_MASK`). An empty list resolves to no objects.
+   */
+  masks?: MasksInput;
+  /** Masks with fewer pixels are dropped. Integer ≥ 1, default 100. */
+  minPixels?: number;
+  /** Seed of the point sampling: results are deterministic for a given seed. Default 0. */
+  seed?: number;
+}
+
+/** One object class of the loaded model. */
+export interface ObjectClass {
+  /** The dataset's object id (LineMOD / BOP `obj_id`): what `classId` refers to. */
+  objId: number;
+  /** Human-readable name. */
+  name: string;
+  /** The class's value in SegNet's label map (0 is background). */
+  label: number;
+  /** Largest distance between two model points, metres. */
+  diameter: number;
+  /** Whether the object has a symmetry (ADD-S applies). */
+  symmetric: boolean;
+}
+
+/** A half-open pixel box: rows `rmin..rmax`, columns `cmin..cmax`. */
+export interface PixelBox {
+  rmin: number;
+  rmax: number;
+  cmin: number;
+  cmax: number;
+}
+
+/** Per-object stage times, milliseconds. */
+export interface ObjectTimings {
+  /** Mask post-processing, crop box, point sampling, back-projection, tensor upload. */
+  preprocessMs: number;
+  /** PoseNet forward pass and read-back. */
+  posenetMs: number;
+  /** The refiner iterations. */
+  refineMs: number;
+}
+
+/** One object's pose in the camera frame. */
+export interface ObjectPose {
+  /** The object id. */
+  classId: number;
+  /** Its class name. */
+  label: string;
+  /** `(w, x, y, z)`, unit length, `w ≥ 0`. */
+  quaternion: [number, number, number, number];
+  /** `R`, 3×3 row-major: `x_cam = R·x_model + t`. */
+  rotation: number[];
+  /** `t`, metres, OpenCV camera frame. */
+  translation: [number, number, number];
+  /** `[R t; 0 1]`, 4×4 column-major, OpenCV camera frame (y down, z forward). */
+  modelMatrix: number[];
+  /**
+   * The model-view matrix for WebGL / three.js, 4×4 column-major, GL camera frame (y up, −z
+   * forward): `diag(1, −1, −1, 1) · modelMatrix`. See {@link toThreeMatrix}.
+   */
+  glModelMatrix: number[];
+  /** PoseNet's confidence of the winning point, 0..1. */
+  confidence: number;
+  /** The crop box around the mask. */
+  box: PixelBox;
+  /** Mask pixels (before post-processing). */
+  maskPixels: number;
+  timings: ObjectTimings;
+}
+
+/** The result of one frame. */
+export interface PoseResult {
+  /** One entry per posed object, in mask order (label images: ascending object id). */
+  objects: ObjectPose[];
+  /** Time spent segmenting (≈0 with caller masks), milliseconds. */
+  segmentationMs: number;
+  /** Time inside the wasm module for the whole frame, milliseconds. */
+  totalMs: number;
+}
