@@ -30,3 +30,6 @@ wasm-pack test --headless --chrome --chromedriver /usr/bin/chromedriver --releas
 
 echo "== JS SDK (pkg/: browser tests in headless Chromium, then npm pack → Vite app)"
 bash scripts/test-js.sh
+
+echo "== demo page (www/: headless Chromium through playwright-core)"
+npm run test:page
