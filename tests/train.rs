@@ -166,3 +166,53 @@ fn refiner_loss_falls_when_overfitting_one_crop() {
     }
     assert!(first[24] < 0.7 * first[0], "{first:?}");
 }
+
+/// The whole recipe on a tiny rendered set: PoseNet's loss falls over epochs, and once the
+/// distance margin is reached the refiner trains on from the PoseNet bundle.
+#[test]
+fn tiny_rendered_set_lowers_the_loss_and_switches_to_the_refiner() {
+    use maskedfusion::data::models::load_models;
+    use maskedfusion::data::render::{RenderConfig, render_dataset};
+    let dir = std::env::temp_dir().join(format!("mf-train-tiny-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let objects = shared().join("objects/lm");
+    let models = load_models(&objects, None).unwrap();
+    let cfg = RenderConfig { scenes: 1, images_per_scene: 1, seed: 3, objects_per_image: (3, 3), ..RenderConfig::default() };
+    render_dataset(&models, Some(&objects), None, &dir.join("data"), &cfg, false).unwrap();
+    let init = dir.join("init.mfb");
+    init_bundle(&init);
+    // The refiner needs its section in the bundle: add an untrained one.
+    let b = Bundle::from_bytes(&std::fs::read(&init).unwrap()).unwrap();
+    let refiner = maskedfusion::nn::PoseRefineNet::new(&b.header.config.refiner, &Device::flex()).unwrap();
+    let with_refiner = maskedfusion::train::pose::replace_section(&std::fs::read(&init).unwrap(), maskedfusion::bundle::REFINER, &weights::save_bytes(&refiner).unwrap()).unwrap();
+    std::fs::write(&init, with_refiner).unwrap();
+    let out = dir.join("run");
+    let config = PoseTrainConfig {
+        data: vec![dir.join("data/train_synt")],
+        objects: objects.clone(),
+        init,
+        epochs: 6,
+        lr: 1e-3,
+        batch: 1,
+        augment: Augment::NONE,
+        checkpoint_every: 1000,
+        refine_margin: Some(10.0), // reached after the last epoch's check: always switches
+        refine_epochs: 1,
+        ..Default::default()
+    };
+    // Epoch means of the log: the loss must fall.
+    let state = train_posenet(&PoseTrainConfig { refine_margin: None, ..config.clone() }, &out, false).unwrap();
+    let log = std::fs::read_to_string(out.join("log.csv")).unwrap();
+    let mut per_epoch = vec![(0.0f64, 0usize); state.epoch];
+    for l in log.lines().skip(1) {
+        let f: Vec<&str> = l.split(',').collect();
+        let e: usize = f[0].parse().unwrap();
+        per_epoch[e].0 += f[2].parse::<f64>().unwrap();
+        per_epoch[e].1 += 1;
+    }
+    let means: Vec<f64> = per_epoch.iter().map(|(s, n)| s / *n as f64).collect();
+    assert!(means[5] < 0.8 * means[0], "epoch losses {means:?}");
+    // One more epoch with the switch on: the refiner runs from the PoseNet bundle.
+    train_posenet(&PoseTrainConfig { epochs: 7, ..config }, &out, false).unwrap();
+    assert!(out.join("refine/refiner.bpk").is_file() && out.join("refine/bundle.mfb").is_file());
+}

@@ -50,6 +50,11 @@ pub struct PoseTrainConfig {
     pub device: String,
     pub augment: Augment,
     pub weight: ConfidenceWeight,
+    /// DenseFusion's switch to the refiner: once an epoch's mean distance of the most confident
+    /// point falls below this margin (m; DenseFusion uses 0.013), PoseNet training stops and the
+    /// refiner trains from the resulting bundle, in `OUT/refine`, for `refine_epochs`.
+    pub refine_margin: Option<f32>,
+    pub refine_epochs: usize,
 }
 
 impl Default for PoseTrainConfig {
@@ -69,6 +74,8 @@ impl Default for PoseTrainConfig {
             checkpoint_every: 200,
             augment: Augment::default(),
             weight: ConfidenceWeight::default(),
+            refine_margin: None,
+            refine_epochs: 10,
         }
     }
 }
@@ -300,6 +307,29 @@ pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Re
                 weight.w,
                 format_duration(state.seconds)
             );
+        }
+        if config.refine_margin.is_some_and(|m| mean < m as f64) {
+            if progress {
+                eprintln!("below the refine margin: training the refiner in {}", out.join("refine").display());
+            }
+            let refine = super::refine::RefineTrainConfig {
+                data: config.data.clone(),
+                objects: config.objects.clone(),
+                init: out.join("bundle.mfb"),
+                epochs: config.refine_epochs,
+                lr: config.lr,
+                batch: config.batch,
+                seed: config.seed,
+                model_points: config.model_points,
+                min_visib: config.min_visib,
+                max_items_per_epoch: config.max_items_per_epoch,
+                checkpoint_every: config.checkpoint_every,
+                device: config.device.clone(),
+                augment: config.augment,
+                ..Default::default()
+            };
+            super::refine::train_refiner(&refine, &out.join("refine"), progress)?;
+            break;
         }
     }
     Ok(state)
