@@ -35,13 +35,10 @@ export function glProjection(wasm: Glue, k: PinholeIntrinsics, width: number, he
   }
 }
 
-/**
- * One class as the wasm `classes()` gives it. The Rust `ClassInfo` serialises as in the bundle
- * header (`obj_id`); `objId` is accepted too, should the binding ever rename it.
- */
+/** One class as the wasm `classes()` gives it (camelCase, `JsClass` in `src/web/mod.rs`). */
 function toObjectClass(raw: Record<string, unknown>): ObjectClass {
   return {
-    objId: Number(raw['objId'] ?? raw['obj_id']),
+    objId: Number(raw['objId']),
     name: String(raw['name']),
     label: Number(raw['label']),
     diameter: Number(raw['diameter']),

@@ -82,6 +82,17 @@ pub struct WasmEstimator {
     fallback_reason: Option<String>,
 }
 
+/// A class of the model as JS sees it (camelCase).
+#[derive(Serialize)]
+#[serde(rename_all = "camelCase")]
+struct JsClass {
+    obj_id: u32,
+    name: String,
+    label: u32,
+    diameter: f64,
+    symmetric: bool,
+}
+
 #[derive(Serialize)]
 #[serde(rename_all = "camelCase")]
 struct JsBox {
@@ -190,7 +201,12 @@ impl WasmEstimator {
     pub fn classes(&self) -> Result<JsValue, JsValue> {
         let inner = self.inner.borrow();
         let est = inner.as_ref().ok_or_else(|| code_error("DISPOSED", "this estimator was disposed"))?;
-        serialize(&est.classes())
+        let classes: Vec<JsClass> = est
+            .classes()
+            .iter()
+            .map(|c| JsClass { obj_id: c.obj_id, name: c.name.clone(), label: c.label, diameter: c.diameter, symmetric: c.symmetric })
+            .collect();
+        serialize(&classes)
     }
 
     /// Whether the model can segment (else masks must be supplied).
