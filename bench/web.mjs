@@ -1,0 +1,58 @@
+// Browser benchmark (not a test): per-stage milliseconds of `estimatePoses` on the sample frame
+// (640×480) with 3 objects (caller masks: driller, duck, can) and with SegNet, for the lite and
+// reference presets, on the wasm CPU backend and on WebGPU, in headless Chromium.
+//   npm run bench:web [-- --runs N] [-- --no-webgpu] [-- --no-reference]
+// Writes one JSON line per configuration. WebGPU here is SwiftShader (a software adapter): its
+// figures say nothing about a real GPU.
+import { execFileSync } from 'node:child_process';
+import { existsSync } from 'node:fs';
+import { homedir } from 'node:os';
+import { join } from 'node:path';
+import { openHarness, ROOT } from '../tests/js/harness.mjs';
+
+const args = process.argv.slice(2);
+const runs = Number(args[args.indexOf('--runs') + 1]) || 3;
+const backends = args.includes('--no-webgpu') ? ['cpu'] : ['cpu', 'webgpu'];
+const presets = args.includes('--no-reference') ? ['lite'] : ['lite', 'reference'];
+
+const targetDir = process.env.CARGO_TARGET_DIR ?? join(homedir(), '.cache/maskedfusion/target');
+const cli = join(targetDir, 'release/maskedfusion');
+const objects = process.env.MF_OBJECTS ?? join(ROOT, '../shared/objects/lm');
+for (const preset of presets) {
+  const out = join(ROOT, `.work/models/bench-${preset}.mfb`);
+  if (!existsSync(out)) execFileSync(cli, ['init-bundle', '--objects', objects, '--preset', preset, '--out', out], { stdio: 'ignore' });
+}
+
+const h = await openHarness();
+try {
+  for (const preset of presets) {
+    for (const backend of backends) {
+      const r = await h.run(
+        async ({ preset, backend, runs }) => {
+          const est = await MF.MaskedFusion.create({ model: `/models/bench-${preset}.mfb`, backend });
+          const out = {};
+          for (const [name, ids, masks] of [['3 objects, caller masks', [5, 8, 9], true], ['SegNet', [], false]]) {
+            const c = await T.canonical(ids);
+            const options = masks ? { masks: c.masks, refineIterations: 2 } : { refineIterations: 2 };
+            await est.estimatePoses(c.rgb, c.depth, c.intrinsics, options); // warm-up
+            const samples = [];
+            for (let i = 0; i < runs; i++) {
+              const t0 = performance.now();
+              const res = await est.estimatePoses(c.rgb, c.depth, c.intrinsics, options);
+              const sum = (k) => res.objects.reduce((a, o) => a + o.timings[k], 0);
+              samples.push({ wall: performance.now() - t0, total: res.totalMs, segmentation: res.segmentationMs, preprocess: sum('preprocessMs'), posenet: sum('posenetMs'), refine: sum('refineMs'), objects: res.objects.length });
+            }
+            samples.sort((a, b) => a.wall - b.wall);
+            out[name] = samples[Math.floor(samples.length / 2)];
+          }
+          await est.dispose();
+          return { preset, backend: est.backend, ...out };
+        },
+        { preset, backend, runs },
+      );
+      console.log(JSON.stringify(r));
+    }
+  }
+} finally {
+  await h.close();
+}
