@@ -1,9 +1,10 @@
 //! Forward-pass timings of the reference networks on the CPU backends (a benchmark, not a test):
-//! `cargo bench --bench networks [-- ndarray|flex] [--runs N]`.
+//! `cargo bench --bench networks [-- ndarray|flex] [--runs N] [--lite-only] [--crop HxW] [--seg HxW]`.
 //! Same passes as the reference's `timings.json` (PyTorch 2.15 CPU, 2 threads): MaskedFusion
 //! PoseNet on a 120×160 crop, the full estimate (PoseNet + 4 refiner iterations), SegNet on
-//! 480×640; plus the lite preset, which the browser runs. Prints the median of N runs after 2
-//! warm-ups, as JSON lines.
+//! 480×640; plus the lite preset, which the browser runs. `--crop` / `--seg` change the PoseNet
+//! crop and the SegNet input size (`tests/web_bench.rs` times the lite preset at 240×320 in the
+//! browser). Prints the median of N runs after 2 warm-ups, as JSON lines.
 
 use burn::prelude::*;
 use maskedfusion::nn::estimate::{EstimateInput, Refinement, estimate, image_tensor};
@@ -26,8 +27,9 @@ fn time(runs: usize, mut f: impl FnMut()) -> f64 {
     }).collect())
 }
 
-fn bench(preset: &str, config: &NetConfig, backend: &str, device: &Device, runs: usize) {
-    let (h, w) = (120, 160);
+fn bench(preset: &str, config: &NetConfig, backend: &str, device: &Device, runs: usize, crop: [usize; 2], seg: [usize; 2]) {
+    let [h, w] = crop;
+    let [sh, sw] = seg;
     let n = config.posenet.num_points;
     let posenet = PoseNet::new(&config.posenet, device).unwrap();
     let refiner = PoseRefineNet::new(&config.refiner, device).unwrap();
@@ -53,13 +55,13 @@ fn bench(preset: &str, config: &NetConfig, backend: &str, device: &Device, runs:
     let full_ms = time(runs, || {
         estimate(&posenet, Some(Refinement { refiner: &refiner, iterations: 4 }), &input()).unwrap();
     });
-    let seg_in: Vec<f32> = (0..3 * 480 * 640).map(|i| ((i * 13) % 255) as f32 - 100.0).collect();
+    let seg_in: Vec<f32> = (0..3 * sh * sw).map(|i| ((i * 13) % 255) as f32 - 100.0).collect();
     let seg_ms = time(runs.min(3), || {
-        let x = image_tensor(seg_in.clone(), 3, 480, 640, device).unwrap();
+        let x = image_tensor(seg_in.clone(), 3, sh, sw, device).unwrap();
         let _ = SegNet::labels(segnet.forward(x).unwrap()).into_data();
     });
     println!(
-        "{{\"preset\":\"{preset}\",\"backend\":\"{backend}\",\"posenet_120x160_ms\":{posenet_ms:.1},\"full_estimate_ms\":{full_ms:.1},\"segnet_480x640_ms\":{seg_ms:.1}}}"
+        "{{\"preset\":\"{preset}\",\"backend\":\"{backend}\",\"posenet_{h}x{w}_ms\":{posenet_ms:.1},\"full_estimate_ms\":{full_ms:.1},\"segnet_{sh}x{sw}_ms\":{seg_ms:.1}}}"
     );
 }
 
@@ -68,6 +70,15 @@ fn main() {
     let runs = args.iter().position(|a| a == "--runs").and_then(|i| args.get(i + 1)).and_then(|s| s.parse().ok()).unwrap_or(10);
     let only: Vec<&str> = args.iter().map(String::as_str).filter(|a| ["ndarray", "flex"].contains(a)).collect();
     let presets = args.iter().any(|a| a == "--lite-only");
+    let size = |flag: &str, default: [usize; 2]| {
+        let Some(v) = args.iter().position(|a| a == flag).and_then(|i| args.get(i + 1)) else { return default };
+        let parsed: Vec<usize> = v.split('x').filter_map(|s| s.parse().ok()).collect();
+        match parsed[..] {
+            [h, w] => [h, w],
+            _ => panic!("{flag} takes HxW, got `{v}`"),
+        }
+    };
+    let (crop, seg) = (size("--crop", [120, 160]), size("--seg", [480, 640]));
     #[allow(deprecated)]
     let backends = [("flex", Device::flex()), ("ndarray", Device::ndarray())];
     for (name, device) in backends {
@@ -75,8 +86,8 @@ fn main() {
             continue;
         }
         if !presets {
-            bench("reference", &NetConfig::reference(), name, &device, runs);
+            bench("reference", &NetConfig::reference(), name, &device, runs, crop, seg);
         }
-        bench("lite", &NetConfig::lite(), name, &device, runs);
+        bench("lite", &NetConfig::lite(), name, &device, runs, crop, seg);
     }
 }

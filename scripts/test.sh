@@ -23,10 +23,20 @@ cargo test --release --lib --bins --tests
 echo "== wasm32 library build (the browser SDK's binary)"
 cargo build --release --target wasm32-unknown-unknown --lib
 
+echo "== reference checkpoints → burnpack (embedded by the browser network tests, tests/web_nn.rs)"
+# build.rs reads the same folder: MF_CONVERTED_FIXTURES if set, else .work/fixtures-bpk. (Not
+# exported here: a variable that changes between steps would rebuild the library.)
+converted="$(realpath -m "${MF_CONVERTED_FIXTURES:-.work/fixtures-bpk}")"
+mkdir -p "$converted"
+for name in maskedfusion_posenet densefusion_posenet refiner segnet; do
+  cargo run --release --quiet --bin maskedfusion -- convert \
+    "$MF_REFERENCE_FIXTURES/$name.pth.gz" "$converted/$name.bpk.gz" > "$converted/$name.json"
+done
+
 echo "== browser tests (headless Chromium, wasm32)"
 export WASM_BINDGEN_TEST_TIMEOUT=600 WASM_BINDGEN_TEST_DRIVER_TIMEOUT=120
 export CHROMEDRIVER=/usr/bin/chromedriver
-wasm-pack test --headless --chrome --chromedriver /usr/bin/chromedriver --release -- --test web
+wasm-pack test --headless --chrome --chromedriver /usr/bin/chromedriver --release -- --test web --test web_nn -- --nocapture
 
 echo "== JS SDK (pkg/: browser tests in headless Chromium, then npm pack → Vite app)"
 bash scripts/test-js.sh

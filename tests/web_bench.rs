@@ -1,0 +1,180 @@
+//! Forward-pass timings inside wasm32 in headless Chromium (a benchmark, not a test: it asserts
+//! nothing about time, and every case is `#[ignore]`d so the parity runs skip it). Per backend
+//! (burn-flex and burn-ndarray in wasm32, WebGPU): the reference MaskedFusion PoseNet on the
+//! fixture's 120×160 crop, the full estimate (PoseNet + the fixture's refiner iterations), and
+//! the lite preset (random weights) PoseNet at 240×320 and SegNet on a 240×320 frame (padded to
+//! 256×320, as the pipeline does: SegNet takes multiples of 32). Each case logs one JSON line
+//! (first run, which includes WebGPU's shader compilation, then the median of the timed runs):
+//!
+//! ```text
+//! WASM_BINDGEN_TEST_TIMEOUT=3000 wasm-pack test --headless --chrome --chromedriver /usr/bin/chromedriver \
+//!     --release -- --test web_bench -- --include-ignored --nocapture [bench_flex|bench_ndarray|bench_webgpu]
+//! ```
+//!
+//! It embeds the converted checkpoints like `tests/web_nn.rs` (run `scripts/test.sh` once, or its
+//! convert step). The native counterpart is `cargo bench --bench networks`.
+#![cfg(target_arch = "wasm32")]
+
+#[macro_use]
+mod web_common;
+
+use maskedfusion::nn::{EstimateInput, NetConfig, PoseNet, Refinement, SegNet, estimate_async, image_tensor};
+use wasm_bindgen_test::{wasm_bindgen_test, wasm_bindgen_test_configure};
+use web_common::*;
+
+// In a dedicated worker (the SDK's worker mode): a CPU forward pass is one synchronous call, and
+// burn-ndarray's ~30 s MaskedFusion PoseNet on the main thread starves the runner's WebDriver polling.
+wasm_bindgen_test_configure!(run_in_dedicated_worker);
+
+static MASKEDFUSION: Converted = converted!("maskedfusion_posenet");
+static REFINER: Converted = converted!("refiner");
+
+/// Timed runs after the first: one on WebGPU, whose SwiftShader adapter is slow (~1.5 min for
+/// the reference PoseNet).
+fn runs(backend: Backend) -> usize {
+    if backend == Backend::WebGpu { 1 } else { 3 }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+fn report(case: &str, backend: Backend, first: f64, timed: Vec<f64>) {
+    let n = timed.len();
+    let med = median(timed.clone());
+    log(&format!(
+        "{{\"case\":\"{case}\",\"backend\":\"{}\",\"first_ms\":{first:.0},\"median_ms\":{med:.0},\"runs\":{n},\"all_ms\":{timed:.0?}}}",
+        backend.name()
+    ));
+}
+
+/// `[first, timed…]` wall times (ms) of `f`.
+async fn time<F, Fut>(backend: Backend, mut f: F) -> (f64, Vec<f64>)
+where
+    F: FnMut() -> Fut,
+    Fut: std::future::Future<Output = ()>,
+{
+    let mut all = Vec::new();
+    for _ in 0..=runs(backend) {
+        let start = now_ms();
+        f().await;
+        all.push(now_ms() - start);
+    }
+    let first = all.remove(0);
+    (first, all)
+}
+
+async fn reference_posenet(backend: Backend, refine: bool) {
+    let case = Case::new("full_estimate", fixture!("full_estimate.safetensors"));
+    let device = backend.device().await;
+    let posenet = MASKEDFUSION.posenet(&device);
+    let refiner = REFINER.refiner(&device);
+    let iterations = case.f32("poses_refined").shape[0];
+    let (img, mask) = (case.f32("img"), case.f32("mask"));
+    let (points, choose) = (case.f32("points"), case.i64("choose"));
+    let obj = case.i64("obj").data[0] as usize;
+    let (img, mask, points, choose) = (&img, &mask, &points, &choose);
+    let (device, posenet, refiner) = (&device, &posenet, &refiner);
+    let (first, timed) = time(backend, || async move {
+        let input = EstimateInput {
+            image: tensor::<4>(img, device),
+            mask: Some(tensor::<4>(mask, device)),
+            points: &points.data,
+            choose: &choose.data,
+            obj,
+        };
+        let refinement = refine.then_some(Refinement { refiner, iterations });
+        estimate_async(posenet, refinement, &input).await.expect("estimate");
+    })
+    .await;
+    let [_, _, h, w] = img.shape[..] else { panic!("img rank") };
+    let name = if refine {
+        format!("full_estimate_{h}x{w}_{iterations}iter")
+    } else {
+        format!("reference_maskedfusion_posenet_{h}x{w}")
+    };
+    report(&name, backend, first, timed);
+}
+
+const LITE: [usize; 2] = [240, 320];
+
+async fn lite_posenet(backend: Backend) {
+    let device = backend.device().await;
+    let config = NetConfig::lite();
+    let net = PoseNet::new(&config.posenet, &device).expect("lite PoseNet");
+    let [h, w] = LITE;
+    let n = config.posenet.num_points;
+    let image: Vec<f32> = (0..3 * h * w).map(|i| ((i * 7919) % 255) as f32 - 100.0).collect();
+    let mask_channels = match &config.posenet.mask {
+        maskedfusion::nn::MaskEncoder::Separate(c) => c.in_channels,
+        _ => 3,
+    };
+    let mask: Vec<f32> =
+        (0..mask_channels * h * w).map(|i| if (i % (h * w)) % 3 == 0 { 255.0 } else { 0.0 }).collect();
+    let points: Vec<f32> = (0..n * 3).map(|i| 0.5 + 0.001 * ((i * 31) % 97) as f32).collect();
+    let choose: Vec<i64> = (0..n).map(|i| ((i * 37) % (h * w)) as i64).collect();
+    let (image, mask, points, choose, device, net) = (&image, &mask, &points, &choose, &device, &net);
+    let (first, timed) = time(backend, || async move {
+        let input = EstimateInput {
+            image: image_tensor(image.clone(), 3, h, w, device).unwrap(),
+            mask: Some(image_tensor(mask.clone(), mask_channels, h, w, device).unwrap()),
+            points,
+            choose,
+            obj: 0,
+        };
+        estimate_async(net, None, &input).await.expect("estimate");
+    })
+    .await;
+    report(&format!("lite_posenet_{h}x{w}"), backend, first, timed);
+}
+
+async fn lite_segnet(backend: Backend) {
+    let device = backend.device().await;
+    let net = SegNet::new(&NetConfig::lite().segnet, &device).expect("lite SegNet");
+    // SegNet takes multiples of 32: the pipeline pads a 240×320 (downscaled) frame to 256×320.
+    let [h, w] = LITE.map(|s| s.div_ceil(32) * 32);
+    let input: Vec<f32> = (0..3 * h * w).map(|i| ((i * 13) % 255) as f32 - 100.0).collect();
+    let (input, device, net) = (&input, &device, &net);
+    let (first, timed) = time(backend, || async move {
+        let x = image_tensor(input.clone(), 3, h, w, device).unwrap();
+        let labels = SegNet::labels(net.forward(x).expect("forward"));
+        labels.into_data_async().await.expect("readback");
+    })
+    .await;
+    report(&format!("lite_segnet_{h}x{w}"), backend, first, timed);
+}
+
+macro_rules! benches {
+    ($($backend:ident: $posenet:ident, $full:ident, $lite_posenet:ident, $lite_segnet:ident;)*) => {$(
+        #[wasm_bindgen_test]
+        #[ignore]
+        async fn $posenet() {
+            reference_posenet(Backend::$backend, false).await;
+        }
+
+        #[wasm_bindgen_test]
+        #[ignore]
+        async fn $full() {
+            reference_posenet(Backend::$backend, true).await;
+        }
+
+        #[wasm_bindgen_test]
+        #[ignore]
+        async fn $lite_posenet() {
+            lite_posenet(Backend::$backend).await;
+        }
+
+        #[wasm_bindgen_test]
+        #[ignore]
+        async fn $lite_segnet() {
+            lite_segnet(Backend::$backend).await;
+        }
+    )*};
+}
+
+benches! {
+    Flex: bench_flex_reference_posenet, bench_flex_full_estimate, bench_flex_lite_posenet, bench_flex_lite_segnet;
+    Ndarray: bench_ndarray_reference_posenet, bench_ndarray_full_estimate, bench_ndarray_lite_posenet, bench_ndarray_lite_segnet;
+    WebGpu: bench_webgpu_reference_posenet, bench_webgpu_full_estimate, bench_webgpu_lite_posenet, bench_webgpu_lite_segnet;
+}
