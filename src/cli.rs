@@ -259,20 +259,27 @@ fn read_text(path: &Path) -> Result<String> {
     std::fs::read_to_string(path).map_err(|e| Error::Io(format!("{}: {e}", path.display())))
 }
 
-fn preprocess_frame(args: &FrameArgs) -> Result<serde_json::Value> {
-    let (intrinsics, bop_scale) = parse_intrinsics_json(&read_text(&args.intrinsics)?, None)?;
-    let scale = args.depth_scale.unwrap_or(bop_scale.map(|s| s as f32 / 1000.0).unwrap_or(0.001));
-    let rgb = RgbImage::decode(&read(&args.rgb)?)?;
-    let depth = DepthImage::decode_png(&read(&args.depth)?, scale)?;
-    let frame = RgbdFrame::new(rgb, depth, intrinsics)?;
-    let labels = image::load_from_memory(&read(&args.labels)?)
-        .map_err(|e| Error::InvalidImage(format!("labels: {e}")))?
-        .to_luma8();
-    let (w, h) = (frame.width() as usize, frame.height() as usize);
-    if labels.width() as usize != w || labels.height() as usize != h {
-        return Err(Error::SizeMismatch(format!("labels are {}×{}, frame is {w}×{h}", labels.width(), labels.height())));
+/// An RGB-D frame from files; metres per depth unit from `depth_scale`, else the BOP
+/// `depth_scale` of the intrinsics file (mm per unit) ÷ 1000, else 0.001.
+fn load_frame(rgb: &Path, depth: &Path, intrinsics: &Path, depth_scale: Option<f32>) -> Result<RgbdFrame> {
+    let (k, bop_scale) = parse_intrinsics_json(&read_text(intrinsics)?, None)?;
+    let scale = depth_scale.unwrap_or(bop_scale.map(|s| s as f32 / 1000.0).unwrap_or(0.001));
+    RgbdFrame::new(RgbImage::decode(&read(rgb)?)?, DepthImage::decode_png(&read(depth)?, scale)?, k)
+}
+
+/// An 8-bit label image (pixel value = object id) of the frame's size.
+fn load_labels(path: &Path, w: usize, h: usize) -> Result<Vec<u8>> {
+    let labels = image::load_from_memory(&read(path)?).map_err(|e| Error::InvalidImage(format!("labels: {e}")))?.to_luma8();
+    if (labels.width() as usize, labels.height() as usize) != (w, h) {
+        return Err(Error::SizeMismatch(format!("labels are {}×{}, the frame is {w}×{h}", labels.width(), labels.height())));
     }
-    let labels = labels.into_raw();
+    Ok(labels.into_raw())
+}
+
+fn preprocess_frame(args: &FrameArgs) -> Result<serde_json::Value> {
+    let frame = load_frame(&args.rgb, &args.depth, &args.intrinsics, args.depth_scale)?;
+    let (w, h) = (frame.width() as usize, frame.height() as usize);
+    let labels = load_labels(&args.labels, w, h)?;
     let gt: Option<Vec<serde_json::Value>> = match &args.gt {
         Some(p) => Some(serde_json::from_str(&read_text(p)?).map_err(|e| Error::InvalidArgument(format!("gt: {e}")))?),
         None => None,
@@ -657,19 +664,13 @@ fn estimate_command(a: &EstimateArgs) -> Result<serde_json::Value> {
             .to_vec(),
     };
     let bundle = crate::bundle::Bundle::from_bytes(&bytes)?;
-    let (intrinsics, bop_scale) = parse_intrinsics_json(&read_text(&a.intrinsics)?, None)?;
-    let scale = a.depth_scale.unwrap_or(bop_scale.map(|s| s as f32 / 1000.0).unwrap_or(0.001));
-    let frame = RgbdFrame::new(RgbImage::decode(&read(&a.rgb)?)?, DepthImage::decode_png(&read(&a.depth)?, scale)?, intrinsics)?;
+    let frame = load_frame(&a.rgb, &a.depth, &a.intrinsics, a.depth_scale)?;
     let estimator = Estimator::from_bundle(&bundle, burn::prelude::Device::flex())?;
     let options = EstimateOptions { refine_iterations: a.refine, ..Default::default() };
     let result = match &a.masks {
         Some(p) => {
-            let labels = image::load_from_memory(&read(p)?).map_err(|e| Error::InvalidImage(format!("masks: {e}")))?.to_luma8();
             let (w, h) = (frame.width() as usize, frame.height() as usize);
-            if (labels.width() as usize, labels.height() as usize) != (w, h) {
-                return Err(Error::SizeMismatch(format!("masks are {}×{}, the frame is {w}×{h}", labels.width(), labels.height())));
-            }
-            let labels = labels.into_raw();
+            let labels = load_labels(p, w, h)?;
             let mut masks = Vec::new();
             for (class, c) in estimator.classes().iter().enumerate() {
                 if c.obj_id < 256 && labels.contains(&(c.obj_id as u8)) {
