@@ -24,22 +24,24 @@ fn estimate_on_the_sample_with_its_masks() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let s = root().join("samples/lmo-000003");
     let overlay = dir.join("overlay.png");
-    let out = bin()
-        .arg("estimate")
-        .arg("--rgb")
-        .arg(s.join("rgb.png"))
-        .arg("--depth")
-        .arg(s.join("depth.png"))
-        .arg("--intrinsics")
-        .arg(s.join("camera.json"))
-        .arg("--masks")
-        .arg(s.join("label.png"))
-        .arg("--model")
-        .arg(&model)
-        .arg("--overlay")
-        .arg(&overlay)
-        .output()
-        .unwrap();
+    // `estimate` on the sample's RGB and intrinsics with the given depth, model and extra flags.
+    let estimate = |depth: &str, model: &std::path::Path, extra: &[&std::ffi::OsStr]| {
+        bin()
+            .arg("estimate")
+            .arg("--rgb")
+            .arg(s.join("rgb.png"))
+            .arg("--depth")
+            .arg(s.join(depth))
+            .arg("--intrinsics")
+            .arg(s.join("camera.json"))
+            .arg("--model")
+            .arg(model)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let masks = s.join("label.png");
+    let out = estimate("depth.png", &model, &["--masks".as_ref(), masks.as_os_str(), "--overlay".as_ref(), overlay.as_os_str()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let objs = v["objects"].as_array().unwrap();
@@ -49,34 +51,12 @@ fn estimate_on_the_sample_with_its_masks() {
     let img = image::open(&overlay).unwrap();
     assert_eq!((img.width(), img.height()), (640, 480));
 
-    // Bad input: the RGB given as depth (8-bit) is a typed error with exit status 2.
-    let out = bin()
-        .arg("estimate")
-        .arg("--rgb")
-        .arg(s.join("rgb.png"))
-        .arg("--depth")
-        .arg(s.join("label.png"))
-        .arg("--intrinsics")
-        .arg(s.join("camera.json"))
-        .arg("--model")
-        .arg(&model)
-        .output()
-        .unwrap();
+    // Bad input: an 8-bit image given as depth is a typed error with exit status 2.
+    let out = estimate("label.png", &model, &[]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("INVALID_IMAGE"));
     // A foreign model file.
-    let out = bin()
-        .arg("estimate")
-        .arg("--rgb")
-        .arg(s.join("rgb.png"))
-        .arg("--depth")
-        .arg(s.join("depth.png"))
-        .arg("--intrinsics")
-        .arg(s.join("camera.json"))
-        .arg("--model")
-        .arg(s.join("camera.json"))
-        .output()
-        .unwrap();
+    let out = estimate("depth.png", &s.join("camera.json"), &[]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("INVALID_WEIGHTS"));
 }
