@@ -175,6 +175,9 @@ struct TrainArgs {
     epochs: Option<usize>,
     #[arg(long)]
     lr: Option<f64>,
+    /// Crops (images for SegNet) per optimiser step.
+    #[arg(long)]
+    batch: Option<usize>,
     /// Cap on items per epoch.
     #[arg(long)]
     max_items: Option<usize>,
@@ -213,6 +216,9 @@ fn train_command(a: &TrainArgs) -> Result<serde_json::Value> {
         }
         if let Some(x) = a.lr {
             set("lr", json!(x));
+        }
+        if let Some(x) = a.batch {
+            set("batch", json!(x));
         }
         if let Some(x) = a.seed {
             set("seed", json!(x));
@@ -395,7 +401,8 @@ fn init_bundle(args: &InitBundleArgs) -> Result<Vec<u8>> {
     let refiner = PoseRefineNet::new(&config.refiner, &device)?;
     let segnet = SegNet::new(&config.segnet, &device)?;
     let points = config.posenet.num_points;
-    let downscale = if args.preset == "lite" { 2 } else { 1 };
+    // Lite: SegNet at a quarter of the resolution (160×120 for VGA), masks upsampled.
+    let downscale = if args.preset == "lite" { 4 } else { 1 };
     let mut b = BundleBuilder::new(config, classes.clone(), points, format!("untrained {} networks", args.preset))
         .segmentation_downscale(downscale)
         .section(SEGNET, &crate::weights::save_bytes(&segnet)?)?

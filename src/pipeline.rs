@@ -20,6 +20,7 @@ use crate::frame::RgbdFrame;
 use crate::nn::estimate::{EstimateInput, Refinement, estimate_async, image_tensor};
 use crate::nn::posenet::CNN_STRIDE;
 use crate::nn::reference::{mask_planes, normalize_rgb};
+use crate::nn::config::PoseNetConfig;
 use crate::nn::{NetConfig, PoseNet, PoseRefineNet, SegNet};
 use crate::pose::{Pose, quaternion_matrix};
 use crate::preprocess::crop::SplitMix64;
@@ -272,14 +273,13 @@ impl Estimator {
         let whole = BBox { rmin: 0, rmax: ch as i64, cmin: 0, cmax: cw as i64 };
         let cloud = preprocess::backproject(&crop.depth, cw, &crop_k, &whole, &choose, DepthConvention::Metres)?;
         let points: Vec<f32> = cloud.iter().flatten().copied().collect();
-        let choose: Vec<i64> = choose.iter().map(|&c| c as i64).collect();
-        let planes = normalize_rgb(&crop.rgb, ch * cw).ok_or_else(|| Error::SizeMismatch("crop buffer".into()))?;
-        let image = image_tensor(planes, 3, ch, cw, &self.device)?;
-        let mask_channels = self.config.posenet.mask_input_channels();
-        let mask_tensor = match mask_channels {
-            Some(c) => Some(image_tensor(mask_planes(&crop.mask, c), c, ch, cw, &self.device)?),
+        let cnn = posenet_input(&crop, &choose, &self.config.posenet)?;
+        let image = image_tensor(cnn.image, 3, cnn.height, cnn.width, &self.device)?;
+        let mask_tensor = match cnn.mask {
+            Some((planes, c)) => Some(image_tensor(planes, c, cnn.height, cnn.width, &self.device)?),
             None => None,
         };
+        let choose = cnn.choose;
         let class_index = self.classes.iter().position(|c| std::ptr::eq(c, class)).unwrap_or(m.class);
         let input = EstimateInput { image, mask: mask_tensor, points: &points, choose: &choose, obj: class_index };
         let t1 = now_ms();
@@ -302,6 +302,34 @@ impl Estimator {
             timings: ObjectTimings { preprocess_ms: t1 - t0, posenet_ms: est.posenet_ms, refine_ms: est.refine_ms },
         })
     }
+}
+
+/// What PoseNet's CNNs see of one crop: normalised image planes `3×h×w`, the mask planes and
+/// their channel count (MaskedFusion), the size, and `choose` on that grid.
+#[derive(Debug, Clone)]
+pub struct PoseNetInput {
+    pub image: Vec<f32>,
+    pub mask: Option<(Vec<f32>, usize)>,
+    pub height: usize,
+    pub width: usize,
+    pub choose: Vec<i64>,
+}
+
+/// PoseNet's CNN inputs from a masked crop and its `choose` (crop pixel indices): the crop at its
+/// own size (the released code), or resampled to the config's `input_size` with `choose` mapped
+/// onto the resampled grid. Training and inference both build their inputs here.
+pub fn posenet_input(crop: &preprocess::ObjectCrop, choose: &[usize], config: &PoseNetConfig) -> Result<PoseNetInput> {
+    let (ch, cw) = (crop.height(), crop.width());
+    let (rgb, mask, height, width, choose) = match config.input_size {
+        Some([h, w]) if [h, w] != [ch, cw] => {
+            let (rgb, mask) = preprocess::resample_crop(crop, [h, w])?;
+            (std::borrow::Cow::Owned(rgb), std::borrow::Cow::Owned(mask), h, w, preprocess::map_choose(choose, [ch, cw], [h, w]))
+        }
+        _ => (std::borrow::Cow::Borrowed(&crop.rgb[..]), std::borrow::Cow::Borrowed(&crop.mask[..]), ch, cw, choose.to_vec()),
+    };
+    let image = normalize_rgb(&rgb, height * width).ok_or_else(|| Error::SizeMismatch("crop buffer".into()))?;
+    let mask = config.mask_input_channels().map(|c| (mask_planes(&mask, c), c));
+    Ok(PoseNetInput { image, mask, height, width, choose: choose.into_iter().map(|c| c as i64).collect() })
 }
 
 /// Boxes from the reference helpers can exceed small images or end at a size PoseNet's stride

@@ -10,7 +10,7 @@ use maskedfusion::data::bop::BopScene;
 use maskedfusion::nn::{NetConfig, PoseNet};
 use maskedfusion::preprocess::crop::SplitMix64;
 use maskedfusion::train::examples::{Augment, pose_example};
-use maskedfusion::train::pose::{PoseTrainConfig, pose_step, train_posenet};
+use maskedfusion::train::pose::{PoseTrainConfig, pose_batch_step, pose_step, train_posenet};
 use maskedfusion::{cli, weights};
 use std::path::PathBuf;
 
@@ -52,7 +52,7 @@ fn loss_falls_when_overfitting_one_crop() {
     let class_index = bundle.header.classes.iter().position(|c| c.obj_id == 8).unwrap();
     let models = maskedfusion::data::models::load_models(&shared().join("objects/lm"), Some(&[8])).unwrap();
     let model_points = models[0].mesh.subsample(500);
-    let ex = pose_example(&sample, object, class_index, false, &model_points, bundle.header.num_points, Some(3), &Augment::NONE, &mut SplitMix64::new(1))
+    let ex = pose_example(&sample, object, class_index, false, &model_points, bundle.header.num_points, &bundle.header.config.posenet, &Augment::NONE, &mut SplitMix64::new(1))
         .unwrap()
         .unwrap();
     let mut optim = AdamConfig::new().init();
@@ -67,6 +67,56 @@ fn loss_falls_when_overfitting_one_crop() {
     let first = losses[..3].iter().sum::<f32>() / 3.0;
     let last = losses[27..].iter().sum::<f32>() / 3.0;
     assert!(last < 0.7 * first, "loss did not fall: {losses:?}");
+}
+
+#[test]
+fn a_batched_step_is_the_mean_of_single_steps() {
+    // With a fixed CNN input size crops batch; one pass over the batch must give the mean loss
+    // and the mean gradient of the crops taken one at a time (DenseFusion's accumulation).
+    let dir = std::env::temp_dir().join(format!("mf-train-batch-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bundle = Bundle::from_bytes(&init_bundle(&dir.join("init.mfb"))).unwrap();
+    let config = &bundle.header.config;
+    assert_eq!(config.posenet.input_size, Some([64, 64]), "the lite preset resamples crops");
+    let device = Device::flex().autodiff();
+    let posenet = weights::load_bytes(PoseNet::new(&config.posenet, &device).unwrap(), bundle.section(POSENET).unwrap()).unwrap();
+    let scene = BopScene::open(&shared().join("data/lmo-dev")).unwrap();
+    let sample = scene.sample(scene.image_ids()[0]).unwrap();
+    let objects = shared().join("objects/lm");
+    let mut examples = Vec::new();
+    for object in sample.objects.iter().take(3) {
+        let c = bundle.header.classes.iter().position(|k| k.obj_id == object.obj_id).unwrap();
+        let models = maskedfusion::data::models::load_models(&objects, Some(&[object.obj_id])).unwrap();
+        let symmetric = bundle.header.classes[c].symmetric;
+        let ex = pose_example(&sample, object, c, symmetric, &models[0].mesh.subsample(200), bundle.header.num_points, &config.posenet, &Augment::NONE, &mut SplitMix64::new(5))
+            .unwrap()
+            .unwrap();
+        assert_eq!((ex.height, ex.width), (64, 64));
+        examples.push(ex);
+    }
+    let (losses, distances, grads) = pose_batch_step(&posenet, &examples, 0.015, &device).unwrap();
+    let singles: Vec<_> = examples.iter().map(|ex| pose_step(&posenet, ex, 0.015, &device).unwrap()).collect();
+    let mean_loss = singles.iter().map(|s| s.0).sum::<f32>() / 3.0;
+    assert!((losses[0] - mean_loss).abs() < 1e-5, "batched loss {} vs mean {mean_loss}", losses[0]);
+    for (d, s) in distances.iter().zip(&singles) {
+        assert!((d - s.1).abs() < 1e-5, "distance {d} vs {}", s.1);
+    }
+    // Compare the gradient of the first conv of the colour CNN and of the rotation head's last conv.
+    let pick = |g: &burn::optim::GradientsParams, w: &burn::module::Param<Tensor<3>>| -> Vec<f32> {
+        g.get::<3>(w.id).map(|t| t.into_data().try_to_vec::<f32>().unwrap()).unwrap_or_default()
+    };
+    let w = &posenet.r.conv4.weight;
+    let batched = pick(&grads, w);
+    assert!(!batched.is_empty());
+    let mut mean = vec![0f32; batched.len()];
+    for s in &singles {
+        for (m, v) in mean.iter_mut().zip(pick(&s.2, w)) {
+            *m += v / 3.0;
+        }
+    }
+    let scale = mean.iter().fold(0f32, |a, v| a.max(v.abs())).max(1e-12);
+    let worst = batched.iter().zip(&mean).fold(0f32, |a, (x, y)| a.max((x - y).abs()));
+    assert!(worst <= 1e-4 * scale + 1e-7, "gradients differ by {worst} (scale {scale})");
 }
 
 #[test]
@@ -152,7 +202,7 @@ fn refiner_loss_falls_when_overfitting_one_crop() {
     let object = sample.objects.iter().find(|o| o.obj_id == 5).expect("the can is in the first frame");
     let c = bundle.header.classes.iter().position(|c| c.obj_id == 5).unwrap();
     let models = maskedfusion::data::models::load_models(&shared().join("objects/lm"), Some(&[5])).unwrap();
-    let ex = pose_example(&sample, object, c, false, &models[0].mesh.subsample(300), bundle.header.num_points, Some(3), &Augment::NONE, &mut SplitMix64::new(2))
+    let ex = pose_example(&sample, object, c, false, &models[0].mesh.subsample(300), bundle.header.num_points, &bundle.header.config.posenet, &Augment::NONE, &mut SplitMix64::new(2))
         .unwrap()
         .unwrap();
     let mut optim = AdamConfig::new().init();

@@ -60,6 +60,12 @@ pub struct PoseNetConfig {
     pub global: [usize; 2],
     /// Hidden widths of the three heads (`conv1_*`, `conv2_*`, `conv3_*`).
     pub head: [usize; 3],
+    /// CNN input size `[h, w]`: the masked crop is resampled to it (area average; the mask by
+    /// majority) and `choose` is mapped onto it, so the CNN's cost no longer grows with the
+    /// object's size on screen and crops batch in training. `None` (the released code): the crop
+    /// at its own resolution. Both sides must be positive multiples of 8.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_size: Option<[usize; 2]>,
 }
 
 /// PoseRefineNet sizes.
@@ -183,6 +189,13 @@ impl PoseNetConfig {
         {
             return Err(Error::InvalidArgument(format!("PoseNet config has a zero width: {self:?}")));
         }
+        if let Some([h, w]) = self.input_size {
+            if h == 0 || w == 0 || h % 8 != 0 || w % 8 != 0 {
+                return Err(Error::InvalidArgument(format!(
+                    "PoseNet input_size must be positive multiples of 8, got {h}×{w}"
+                )));
+            }
+        }
         Ok(())
     }
 }
@@ -228,6 +241,7 @@ impl NetConfig {
             colour: [64, 128],
             global: [512, 1024],
             head: [640, 256, 128],
+            input_size: None,
         };
         let refiner = RefinerConfig {
             embedding: 32,
@@ -250,20 +264,30 @@ impl NetConfig {
         config
     }
 
-    /// The same architecture with smaller widths (channels / 4, 16-d embedding, 256 points),
-    /// sized for a browser on CPU.
+    /// The same architecture with smaller widths, sized for a browser on CPU: the colour CNN at
+    /// channels / 4 with a 16-d embedding, the paper's separate 1-channel mask encoder at
+    /// channels / 8, crops resampled to 64×64 before the CNNs, 256 points, SegNet at / 8.
     pub fn lite() -> Self {
         let cnn = CnnConfig::lite();
         let embedding = cnn.embedding;
+        let mask_cnn = CnnConfig {
+            in_channels: 1,
+            layers: [8, 16, 32, 64],
+            pyramid_sizes: vec![1, 2, 3, 6],
+            bottleneck: 128,
+            up: [32, 16, 16],
+            embedding: 16,
+        };
         let posenet = PoseNetConfig {
             cnn,
-            mask: MaskEncoder::SharedCnn,
+            mask: MaskEncoder::Separate(mask_cnn),
             num_objects: 13,
             num_points: 256,
             geometry: [16, 32],
             colour: [16, 32],
             global: [128, 256],
             head: [160, 64, 32],
+            input_size: Some([64, 64]),
         };
         let refiner = RefinerConfig {
             embedding,
@@ -274,7 +298,7 @@ impl NetConfig {
             global: [128, 256],
             head: [128, 32],
         };
-        let segnet = SegNetConfig { in_channels: 3, num_labels: 22, stages: [16, 32, 64, 128, 128] };
+        let segnet = SegNetConfig { in_channels: 3, num_labels: 22, stages: [8, 16, 32, 64, 64] };
         Self { name: "lite".into(), posenet, refiner, segnet }
     }
 

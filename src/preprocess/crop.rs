@@ -64,6 +64,63 @@ pub fn crop_object(frame: &RgbdFrame, mask: &Mask, bbox: BBox) -> Result<ObjectC
     Ok(ObjectCrop { bbox, rgb, mask: mask_crop, depth })
 }
 
+/// `crop` (RGB and mask) resampled to `size = [h, w]` for a CNN with a fixed input size: each
+/// output pixel averages the source pixels its footprint covers (area resampling; at least the
+/// nearest one when upsampling); the mask pixel is on when at least half of them are.
+/// Returns `(rgb h×w×3, mask h×w of 0/255)`.
+pub fn resample_crop(crop: &ObjectCrop, size: [usize; 2]) -> Result<(Vec<u8>, Vec<u8>)> {
+    let (ch, cw) = (crop.height(), crop.width());
+    let [h, w] = size;
+    if h == 0 || w == 0 || ch == 0 || cw == 0 || crop.rgb.len() != ch * cw * 3 || crop.mask.len() != ch * cw {
+        return Err(Error::SizeMismatch(format!("cannot resample a {cw}×{ch} crop to {w}×{h}")));
+    }
+    let span = |i: usize, src: usize, dst: usize| {
+        let lo = i * src / dst;
+        let hi = ((i + 1) * src).div_ceil(dst).max(lo + 1).min(src);
+        lo..hi
+    };
+    let mut rgb = vec![0u8; h * w * 3];
+    let mut mask = vec![0u8; h * w];
+    for i in 0..h {
+        let rows = span(i, ch, h);
+        for j in 0..w {
+            let cols = span(j, cw, w);
+            let (mut sum, mut on, mut count) = ([0u32; 3], 0u32, 0u32);
+            for r in rows.clone() {
+                for c in cols.clone() {
+                    let k = r * cw + c;
+                    for (s, v) in sum.iter_mut().zip(&crop.rgb[3 * k..3 * k + 3]) {
+                        *s += *v as u32;
+                    }
+                    on += (crop.mask[k] != 0) as u32;
+                    count += 1;
+                }
+            }
+            let o = i * w + j;
+            for (d, s) in rgb[3 * o..3 * o + 3].iter_mut().zip(sum) {
+                *d = ((s + count / 2) / count) as u8;
+            }
+            mask[o] = if 2 * on >= count { 255 } else { 0 };
+        }
+    }
+    Ok((rgb, mask))
+}
+
+/// Row-major crop pixel indices (`from = [h, w]`) → the indices of the pixels of the resampled
+/// crop (`to`) whose footprint holds each pixel's centre.
+pub fn map_choose(choose: &[usize], from: [usize; 2], to: [usize; 2]) -> Vec<usize> {
+    let ([fh, fw], [th, tw]) = (from, to);
+    choose
+        .iter()
+        .map(|&i| {
+            let (r, c) = (i / fw.max(1), i % fw.max(1));
+            let tr = ((2 * r + 1) * th / (2 * fh.max(1))).min(th.saturating_sub(1));
+            let tc = ((2 * c + 1) * tw / (2 * fw.max(1))).min(tw.saturating_sub(1));
+            tr * tw + tc
+        })
+        .collect()
+}
+
 /// A small, seedable, platform-independent generator (SplitMix64), so that sampling is the same
 /// natively and in wasm.
 #[derive(Debug, Clone)]
@@ -117,6 +174,56 @@ pub fn choose_pixels(valid: &[usize], n: usize, rng: &mut SplitMix64) -> Result<
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn crop_of(h: usize, w: usize, rgb: impl Fn(usize, usize) -> [u8; 3], mask: impl Fn(usize, usize) -> bool) -> ObjectCrop {
+        let mut c = ObjectCrop {
+            bbox: BBox { rmin: 0, rmax: h as i64, cmin: 0, cmax: w as i64 },
+            rgb: vec![0; h * w * 3],
+            mask: vec![0; h * w],
+            depth: vec![0.0; h * w],
+        };
+        for r in 0..h {
+            for col in 0..w {
+                let k = r * w + col;
+                c.rgb[3 * k..3 * k + 3].copy_from_slice(&rgb(r, col));
+                c.mask[k] = if mask(r, col) { 255 } else { 0 };
+            }
+        }
+        c
+    }
+
+    #[test]
+    fn resampling_averages_blocks_and_votes_the_mask() {
+        // 4×4 → 2×2: each output pixel is the mean of a 2×2 block.
+        let crop = crop_of(4, 4, |r, c| [(10 * (r * 4 + c)) as u8, 100, 0], |r, c| r < 2 && (c < 1 || r == 0));
+        let (rgb, mask) = resample_crop(&crop, [2, 2]).unwrap();
+        // Block (0,0) holds values 0, 10, 40, 50 → 25.
+        assert_eq!(&rgb[0..3], &[25, 100, 0]);
+        // Block (1,1) holds 100, 110, 140, 150 → 125.
+        assert_eq!(&rgb[9..12], &[125, 100, 0]);
+        // Top-left block: 3 of 4 on; top-right: 2 of 4 (half counts); bottom: none.
+        assert_eq!(mask, vec![255, 255, 0, 0]);
+        // Same size is the identity.
+        let (same, same_mask) = resample_crop(&crop, [4, 4]).unwrap();
+        assert_eq!((same, same_mask), (crop.rgb.clone(), crop.mask.clone()));
+        // Upsampling 2×2 → 4×4 repeats each pixel.
+        let small = crop_of(2, 2, |r, c| [(r * 2 + c) as u8, 0, 0], |r, _| r == 0);
+        let (up, up_mask) = resample_crop(&small, [4, 4]).unwrap();
+        assert_eq!(up.chunks(3).map(|p| p[0]).collect::<Vec<_>>(), vec![0, 0, 1, 1, 0, 0, 1, 1, 2, 2, 3, 3, 2, 2, 3, 3]);
+        assert_eq!(up_mask[..8], [255; 8]);
+        assert!(resample_crop(&crop, [0, 2]).is_err());
+    }
+
+    #[test]
+    fn choose_maps_each_pixel_centre_into_its_footprint() {
+        // 120×160 → 64×64: pixel (r, c) lands in row ⌊(r + ½)·64/120⌋, column ⌊(c + ½)·64/160⌋.
+        let from = [120, 160];
+        let idx: Vec<usize> = vec![0, 159, 160 * 60 + 80, 120 * 160 - 1];
+        let mapped = map_choose(&idx, from, [64, 64]);
+        assert_eq!(mapped, vec![0, 63, 32 * 64 + 32, 64 * 64 - 1]);
+        // Identity when the sizes agree.
+        assert_eq!(map_choose(&idx, from, from), idx);
+    }
 
     #[test]
     fn choose_wraps_and_samples_sorted() {

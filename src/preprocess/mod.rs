@@ -9,5 +9,5 @@ pub mod mask;
 
 pub use bbox::{BBox, linemod_bbox, linemod_mask_to_bbox, ycb_bbox};
 pub use cloud::{DepthConvention, backproject};
-pub use crop::{ObjectCrop, choose_pixels, crop_object};
+pub use crop::{ObjectCrop, choose_pixels, crop_object, map_choose, resample_crop};
 pub use mask::{Mask, dilate_2x1_callss, dilate_5x5, median_3x3, postprocess};

@@ -4,8 +4,8 @@
 //! colour jitter on the crop).
 
 use crate::data::bop::{Sample, SampleObject};
-use crate::error::{Error, Result};
-use crate::nn::reference::{mask_planes, normalize_rgb};
+use crate::error::Result;
+use crate::nn::config::PoseNetConfig;
 use crate::pose::Pose;
 use crate::preprocess::crop::SplitMix64;
 use crate::preprocess::{self, BBox, DepthConvention};
@@ -117,7 +117,7 @@ pub fn pose_example(
     symmetric: bool,
     model_points: &[[f32; 3]],
     num_points: usize,
-    mask_channels: Option<usize>,
+    posenet: &PoseNetConfig,
     aug: &Augment,
     rng: &mut SplitMix64,
 ) -> Result<Option<PoseExample>> {
@@ -151,17 +151,16 @@ pub fn pose_example(
         })
         .collect();
     jitter_colours(&mut crop.rgb, aug, rng);
-    let (ch, cw) = (crop.height(), crop.width());
-    let image = normalize_rgb(&crop.rgb, ch * cw).ok_or_else(|| Error::SizeMismatch("crop".into()))?;
-    let mask = mask_channels.map(|c| mask_planes(&crop.mask, c)).unwrap_or_default();
+    let cnn = crate::pipeline::posenet_input(&crop, &choose, posenet)?;
+    let (mask, _) = cnn.mask.unwrap_or_default();
     Ok(Some(PoseExample {
         class_index,
         symmetric,
-        height: ch,
-        width: cw,
-        image,
+        height: cnn.height,
+        width: cnn.width,
+        image: cnn.image,
         mask,
-        choose: choose.iter().map(|&c| c as i64).collect(),
+        choose: cnn.choose,
         points,
         model_points: model_points.iter().flatten().copied().collect(),
         target,

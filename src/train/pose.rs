@@ -44,7 +44,7 @@ pub struct PoseTrainConfig {
     pub min_visib: f64,
     /// Cap on crops per epoch (`None` = all).
     pub max_items_per_epoch: Option<usize>,
-    /// Steps between checkpoints.
+    /// Optimiser steps between checkpoints.
     pub checkpoint_every: usize,
     /// `flex` (CPU, default), `ndarray`, or a GPU backend of the build (see `training_device`).
     pub device: String,
@@ -195,6 +195,94 @@ pub fn pose_step(posenet: &PoseNet, ex: &PoseExample, w: f32, device: &Device) -
     Ok((loss_value, d.get(best).copied().unwrap_or(f32::NAN), grads))
 }
 
+/// Whether `examples` can share one forward pass (same CNN input size, point and mask counts;
+/// always so with a fixed `input_size`).
+pub fn batchable(examples: &[PoseExample]) -> bool {
+    examples.windows(2).all(|p| {
+        (p[0].height, p[0].width, p[0].choose.len(), p[0].mask.len()) == (p[1].height, p[1].width, p[1].choose.len(), p[1].mask.len())
+    })
+}
+
+/// One forward + backward pass over a batch of crops of equal size: the mean of the crops'
+/// losses, so the gradient equals the average of [`pose_step`]'s. Returns per-crop losses and
+/// distances of the most confident point, and the gradients.
+pub fn pose_batch_step(posenet: &PoseNet, examples: &[PoseExample], w: f32, device: &Device) -> Result<(Vec<f32>, Vec<f32>, GradientsParams)> {
+    let Some(first) = examples.first() else {
+        return Err(Error::InvalidArgument("empty training batch".into()));
+    };
+    if !batchable(examples) {
+        return Err(Error::SizeMismatch("training batch mixes crop sizes".into()));
+    }
+    let b = examples.len();
+    let (h, wd, n) = (first.height, first.width, first.choose.len());
+    let cat = |f: &dyn Fn(&PoseExample) -> &[f32]| examples.iter().flat_map(|e| f(e).iter().copied()).collect::<Vec<f32>>();
+    let image = Tensor::from_data(TensorData::new(cat(&|e| &e.image), [b, 3, h, wd]), device);
+    let mask = (!first.mask.is_empty()).then(|| {
+        let c = first.mask.len() / (h * wd);
+        Tensor::from_data(TensorData::new(cat(&|e| &e.mask), [b, c, h, wd]), device)
+    });
+    let points = Tensor::from_data(TensorData::new(cat(&|e| &e.points), [b, n, 3]), device);
+    let choose_values: Vec<i64> = examples.iter().flat_map(|e| e.choose.iter().copied()).collect();
+    let choose = Tensor::from_data(TensorData::new(choose_values, [b, n]), device);
+    let obj = Tensor::from_data(TensorData::new(examples.iter().map(|e| e.class_index as i64).collect::<Vec<_>>(), [b]), device);
+    let out = posenet.forward(image, mask, points.clone(), choose, obj)?;
+    let mut total: Option<Tensor<1>> = None;
+    let mut dis_all = Vec::with_capacity(b);
+    for (i, ex) in examples.iter().enumerate() {
+        let m = ex.model_points.len() / 3;
+        let model_points = Tensor::from_data(TensorData::new(ex.model_points.clone(), [m, 3]), device);
+        let target = Tensor::from_data(TensorData::new(ex.target.clone(), [m, 3]), device);
+        let (loss, dis) = posenet_loss(
+            out.rotation.clone().narrow(0, i, 1),
+            out.translation.clone().narrow(0, i, 1),
+            out.confidence.clone().narrow(0, i, 1),
+            points.clone().narrow(0, i, 1),
+            model_points,
+            target,
+            w,
+            ex.symmetric,
+        )?;
+        dis_all.push(dis.detach());
+        total = Some(match total {
+            Some(t) => t + loss,
+            None => loss,
+        });
+    }
+    let to_vec = |t: Tensor<1>| t.into_data().try_to_vec::<f32>().map_err(|e| Error::Backend(format!("{e:?}")));
+    let confidence = to_vec(out.confidence.detach().reshape([b * n]))?;
+    let distances = to_vec(Tensor::cat(dis_all, 0))?;
+    let total = total.map(|t| t / b as f32).ok_or_else(|| Error::InvalidArgument("empty batch".into()))?;
+    let loss_value = to_vec(total.clone())?[0];
+    if !loss_value.is_finite() {
+        return Err(Error::Backend("training diverged: non-finite loss".into()));
+    }
+    let grads = GradientsParams::from_grads(total.backward(), posenet);
+    let mut best_dis = Vec::with_capacity(b);
+    let mut losses = Vec::with_capacity(b);
+    for i in 0..b {
+        let c = &confidence[i * n..(i + 1) * n];
+        let best = c.iter().enumerate().fold(0, |k, (j, &v)| if v > c[k] { j } else { k });
+        best_dis.push(distances[i * n + best]);
+        losses.push(loss_value);
+    }
+    Ok((losses, best_dis, grads))
+}
+
+/// The training items in epoch order: images shuffled, each image's instances together (so a
+/// decoded image serves all its crops).
+pub fn epoch_order(items: &[Item], rng: &mut SplitMix64) -> Vec<Item> {
+    let mut images: Vec<(usize, u32)> = items.iter().map(|i| (i.scene, i.image_id)).collect();
+    images.dedup();
+    images.sort_unstable();
+    images.dedup();
+    shuffle(&mut images, rng);
+    let mut order = Vec::with_capacity(items.len());
+    for img in images {
+        order.extend(items.iter().filter(|i| (i.scene, i.image_id) == img).copied());
+    }
+    order
+}
+
 /// Trains PoseNet per `config`, in (and resuming from) the run folder `out`.
 pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Result<TrainState> {
     std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
@@ -223,7 +311,6 @@ pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Re
             .map_err(|e| Error::InvalidWeights(format!("optimizer checkpoint: {e:?}")))?;
     }
     let mut weight = state.weight.unwrap_or(config.weight);
-    let mask_channels = header.config.posenet.mask_input_channels();
 
     // Index the data.
     let scene_dirs = find_scenes(&config.data)?;
@@ -241,51 +328,71 @@ pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Re
     }
     let start = std::time::Instant::now();
     let base_seconds = state.seconds;
-    let mut accum = GradientsAccumulator::<PoseNet>::new();
-    let mut in_batch = 0;
+    let mut cache: Option<((usize, u32), crate::data::bop::Sample)> = None;
     while state.epoch < config.epochs {
-        let mut order = items.clone();
-        shuffle(&mut order, &mut SplitMix64::new(config.seed ^ (state.epoch as u64 + 1).wrapping_mul(0xA24B_AED4_963E_E407)));
+        let mut order = epoch_order(&items, &mut SplitMix64::new(config.seed ^ (state.epoch as u64 + 1).wrapping_mul(0xA24B_AED4_963E_E407)));
         order.truncate(per_epoch);
         let mut bar = Progress::new(&format!("posenet epoch {}/{}", state.epoch + 1, config.epochs), per_epoch as u64, progress);
         bar.advance(state.position as u64);
         let (mut sum_dis, mut count) = (0.0f64, 0usize);
+        let mut pending: Vec<PoseExample> = Vec::with_capacity(config.batch);
         while state.position < per_epoch {
             let item = order[state.position];
             let mut rng = SplitMix64::new(config.seed ^ ((state.epoch * per_epoch + state.position) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
             state.position += 1;
             bar.advance(1);
-            let sample = scenes[item.scene].sample(item.image_id)?;
-            let Some(object) = sample.objects.iter().find(|o| o.gt_index == item.gt_index) else { continue };
-            let Some(class_index) = obj_ids.iter().position(|&id| id == object.obj_id) else { continue };
-            let symmetric = header.classes[class_index].symmetric;
-            let Some(ex) = pose_example(
-                &sample,
-                object,
-                class_index,
-                symmetric,
-                &model_points[class_index],
-                header.num_points,
-                mask_channels,
-                &config.augment,
-                &mut rng,
-            )?
-            else {
-                continue;
-            };
-            let (loss, dis, grads) = pose_step(&posenet, &ex, weight.w, &device)?;
-            accum.accumulate(&posenet, grads);
-            in_batch += 1;
-            if in_batch == config.batch {
-                posenet = optim.step(config.lr, posenet, accum.grads());
-                in_batch = 0;
-                state.steps += 1;
+            let key = (item.scene, item.image_id);
+            if cache.as_ref().is_none_or(|(k, _)| *k != key) {
+                cache = Some((key, scenes[item.scene].sample(item.image_id)?));
             }
-            sum_dis += dis as f64;
-            count += 1;
+            let Some((_, sample)) = cache.as_ref() else { continue };
+            let example = match sample.objects.iter().find(|o| o.gt_index == item.gt_index) {
+                Some(object) => match obj_ids.iter().position(|&id| id == object.obj_id) {
+                    Some(class_index) => pose_example(
+                        sample,
+                        object,
+                        class_index,
+                        header.classes[class_index].symmetric,
+                        &model_points[class_index],
+                        header.num_points,
+                        &header.config.posenet,
+                        &config.augment,
+                        &mut rng,
+                    )?,
+                    None => None,
+                },
+                None => None,
+            };
+            pending.extend(example);
+            if pending.len() < config.batch.max(1) && state.position < per_epoch {
+                continue;
+            }
+            if pending.is_empty() {
+                continue;
+            }
+            let (losses, distances, grads) = if batchable(&pending) {
+                pose_batch_step(&posenet, &pending, weight.w, &device)?
+            } else {
+                let mut accum = GradientsAccumulator::<PoseNet>::new();
+                let (mut losses, mut distances) = (Vec::new(), Vec::new());
+                for ex in &pending {
+                    let (loss, dis, grads) = pose_step(&posenet, ex, weight.w, &device)?;
+                    accum.accumulate(&posenet, grads);
+                    losses.push(loss);
+                    distances.push(dis);
+                }
+                (losses, distances, accum.grads())
+            };
+            pending.clear();
+            posenet = optim.step(config.lr, posenet, grads);
+            state.steps += 1;
             let seconds = base_seconds + start.elapsed().as_secs_f64();
-            writeln!(log, "{},{},{loss:.6},{dis:.6},{},{seconds:.1}", state.epoch, state.steps, weight.w).map_err(|e| io(out, e))?;
-            if state.position % config.checkpoint_every == 0 {
+            for (loss, dis) in losses.iter().zip(&distances) {
+                sum_dis += *dis as f64;
+                count += 1;
+                writeln!(log, "{},{},{loss:.6},{dis:.6},{},{seconds:.1}", state.epoch, state.steps, weight.w).map_err(|e| io(out, e))?;
+            }
+            if state.steps % config.checkpoint_every.max(1) == 0 {
                 state.seconds = seconds;
                 state.weight = Some(weight);
                 checkpoint(out, &posenet, &optim, &state, &init_bytes)?;

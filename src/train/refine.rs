@@ -160,7 +160,6 @@ pub fn train_refiner(config: &RefineTrainConfig, out: &Path, progress: bool) -> 
         let b = std::fs::read(out.join("optimizer.bpk")).map_err(|e| io(out, e))?;
         optim = optim.from_bytes(burn::tensor::Bytes::from_bytes_vec(b)).map_err(|e| Error::InvalidWeights(format!("{e:?}")))?;
     }
-    let mask_channels = header.config.posenet.mask_input_channels();
     let scenes: Vec<BopScene> = find_scenes(&config.data)?.iter().map(|d| BopScene::open(d)).collect::<Result<_>>()?;
     let obj_ids: Vec<u32> = header.classes.iter().map(|c| c.obj_id).collect();
     let model_points = class_model_points(&config.objects, &obj_ids, config.model_points)?;
@@ -191,7 +190,7 @@ pub fn train_refiner(config: &RefineTrainConfig, out: &Path, progress: bool) -> 
             let sample = scenes[s].sample(image_id)?;
             let Some(object) = sample.objects.iter().find(|o| o.gt_index == g) else { continue };
             let Some(c) = obj_ids.iter().position(|&id| id == object.obj_id) else { continue };
-            let Some(ex) = pose_example(&sample, object, c, header.classes[c].symmetric, &model_points[c], header.num_points, mask_channels, &config.augment, &mut rng)? else {
+            let Some(ex) = pose_example(&sample, object, c, header.classes[c].symmetric, &model_points[c], header.num_points, &header.config.posenet, &config.augment, &mut rng)? else {
                 continue;
             };
             let (losses, grads) = refine_step(&posenet, &refiner, &ex, config.iterations, &device)?;

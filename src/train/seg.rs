@@ -31,6 +31,7 @@ pub struct SegTrainConfig {
     pub batch: usize,
     pub seed: u64,
     pub max_items_per_epoch: Option<usize>,
+    /// Optimiser steps between checkpoints.
     pub checkpoint_every: usize,
     /// `flex` (CPU, default), `ndarray`, or a GPU backend of the build (see `training_device`).
     pub device: String,
@@ -48,18 +49,19 @@ impl Default for SegTrainConfig {
             seed: 1,
             max_items_per_epoch: None,
             device: "flex".into(),
-            checkpoint_every: 100,
+            checkpoint_every: 25,
             augment: Augment { noise_trans: 0.0, ..Augment::default() },
         }
     }
 }
 
-/// Mean cross-entropy of `logits [1, L, h, w]` against `labels` (`h·w` class indices).
+/// Mean cross-entropy of `logits [b, L, h, w]` against `labels` (`b·h·w` class indices, image
+/// after image).
 pub fn cross_entropy(logits: Tensor<4>, labels: &[i64]) -> Tensor<1> {
-    let [_, l, h, w] = logits.dims();
+    let [b, l, h, w] = logits.dims();
     let device = logits.device();
-    let logp = crate::nn::ops::log_softmax(logits, 1).reshape([l, h * w]).swap_dims(0, 1); // [hw, L]
-    let idx = Tensor::<2, Int>::from_data(TensorData::new(labels.to_vec(), [h * w, 1]), &device);
+    let logp = crate::nn::ops::log_softmax(logits, 1).reshape([b, l, h * w]).swap_dims(1, 2).reshape([b * h * w, l]);
+    let idx = Tensor::<2, Int>::from_data(TensorData::new(labels.to_vec(), [b * h * w, 1]), &device);
     logp.gather(1, idx).mean().neg()
 }
 
@@ -107,8 +109,6 @@ pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Resu
     }
     let start = std::time::Instant::now();
     let base = state.seconds;
-    let mut accum = GradientsAccumulator::<SegNet>::new();
-    let mut in_batch = 0;
     while state.epoch < config.epochs {
         let mut order = items.clone();
         let mut rng = SplitMix64::new(config.seed ^ (state.epoch as u64 + 7).wrapping_mul(0xA24B_AED4_963E_E407));
@@ -119,42 +119,57 @@ pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Resu
         order.truncate(per_epoch);
         let mut bar = Progress::new(&format!("segnet epoch {}/{}", state.epoch + 1, config.epochs), per_epoch as u64, progress);
         bar.advance(state.position as u64);
+        // Images of one batch (all the same padded size go through one forward pass).
+        let mut pending: Vec<(Vec<f32>, Vec<i64>, usize, usize)> = Vec::new();
         while state.position < per_epoch {
             let (s, image_id) = order[state.position];
             let mut rng = SplitMix64::new(config.seed ^ ((state.epoch * per_epoch + state.position) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
             state.position += 1;
             bar.advance(1);
             let sample = scenes[s].sample(image_id)?;
-            let Some((lw, lh, raw)) = scenes[s].labels(image_id)? else { continue };
-            let (w, h) = (sample.rgb.width as usize, sample.rgb.height as usize);
-            if (lw as usize, lh as usize) != (w, h) {
+            if let Some((lw, lh, raw)) = scenes[s].labels(image_id)? {
+                let (w, h) = (sample.rgb.width as usize, sample.rgb.height as usize);
+                if (lw as usize, lh as usize) == (w, h) {
+                    let labels: Vec<u8> = raw.iter().map(|&v| if v < 256 { lut[v as usize] } else { 0 }).collect();
+                    let mut rgb = sample.rgb.data.clone();
+                    jitter_colours(&mut rgb, &config.augment, &mut rng);
+                    let (rgb, labels, pw, ph) = segnet_input(&rgb, &labels, w, h, factor);
+                    let planes = normalize_rgb(&rgb, pw * ph).ok_or_else(|| Error::SizeMismatch("image".into()))?;
+                    pending.push((planes, labels.iter().map(|&l| l as i64).collect(), pw, ph));
+                }
+            }
+            if pending.is_empty() || (pending.len() < config.batch.max(1) && state.position < per_epoch) {
                 continue;
             }
-            let labels: Vec<u8> = raw.iter().map(|&v| if v < 256 { lut[v as usize] } else { 0 }).collect();
-            let mut rgb = sample.rgb.data.clone();
-            jitter_colours(&mut rgb, &config.augment, &mut rng);
-            let (rgb, labels, pw, ph) = segnet_input(&rgb, &labels, w, h, factor);
-            let planes = normalize_rgb(&rgb, pw * ph).ok_or_else(|| Error::SizeMismatch("image".into()))?;
-            let x = Tensor::from_data(TensorData::new(planes, [1, 3, ph, pw]), &device);
-            let logits = segnet.forward(x)?;
-            let target: Vec<i64> = labels.iter().map(|&l| l as i64).collect();
-            let predicted = SegNet::labels(logits.clone().detach()).into_data().try_into_vec_as::<i64>().map_err(|e| Error::Backend(format!("{e:?}")))?;
-            let err = predicted.iter().zip(&target).filter(|(a, b)| a != b).count() as f64 / target.len().max(1) as f64;
-            let loss = cross_entropy(logits, &target);
-            let value = loss.clone().into_data().try_to_vec::<f32>().map_err(|e| Error::Backend(format!("{e:?}")))?[0];
-            if !value.is_finite() {
-                return Err(Error::Backend("training diverged: non-finite loss".into()));
+            // Mixed sizes (datasets with several cameras): one pass per size, gradients added.
+            let mut accum = GradientsAccumulator::<SegNet>::new();
+            let (mut values, mut errors) = (Vec::new(), Vec::new());
+            let total = pending.len();
+            while let Some(&(_, _, pw, ph)) = pending.first() {
+                let (group, rest): (Vec<_>, Vec<_>) = pending.into_iter().partition(|p| (p.2, p.3) == (pw, ph));
+                pending = rest;
+                let b = group.len();
+                let planes: Vec<f32> = group.iter().flat_map(|g| g.0.iter().copied()).collect();
+                let target: Vec<i64> = group.iter().flat_map(|g| g.1.iter().copied()).collect();
+                let x = Tensor::from_data(TensorData::new(planes, [b, 3, ph, pw]), &device);
+                let logits = segnet.forward(x)?;
+                let predicted = SegNet::labels(logits.clone().detach()).into_data().try_into_vec_as::<i64>().map_err(|e| Error::Backend(format!("{e:?}")))?;
+                errors.push(predicted.iter().zip(&target).filter(|(a, b)| a != b).count() as f64 / target.len().max(1) as f64);
+                let loss = cross_entropy(logits, &target) * (b as f32 / total as f32);
+                let value = loss.clone().into_data().try_to_vec::<f32>().map_err(|e| Error::Backend(format!("{e:?}")))?[0];
+                if !value.is_finite() {
+                    return Err(Error::Backend("training diverged: non-finite loss".into()));
+                }
+                values.push(value);
+                accum.accumulate(&segnet, GradientsParams::from_grads(loss.backward(), &segnet));
             }
-            accum.accumulate(&segnet, GradientsParams::from_grads(loss.backward(), &segnet));
-            in_batch += 1;
-            if in_batch == config.batch {
-                segnet = optim.step(config.lr, segnet, accum.grads());
-                in_batch = 0;
-                state.steps += 1;
-            }
+            segnet = optim.step(config.lr, segnet, accum.grads());
+            state.steps += 1;
+            let value: f32 = values.iter().sum();
+            let err = errors.iter().sum::<f64>() / errors.len().max(1) as f64;
             let seconds = base + start.elapsed().as_secs_f64();
             writeln!(log, "{},{},{value:.6},{err:.6},{},{seconds:.1}", state.epoch, state.steps, config.lr).map_err(|e| io(out, e))?;
-            if state.position % config.checkpoint_every == 0 {
+            if state.steps % config.checkpoint_every.max(1) == 0 {
                 state.seconds = seconds;
                 save(out, &segnet, &optim, &state, &init_bytes)?;
             }
