@@ -43,6 +43,10 @@ pub struct Row {
     pub mean_err_m: f64,
     /// Instances the pipeline produced no pose for.
     pub missed: usize,
+    /// Mean segmentation IoU (SegNet's class mask vs the union of the class's annotated visible
+    /// masks), with the pipeline's masks only.
+    #[serde(default)]
+    pub seg_iou: Option<f64>,
 }
 
 /// The whole evaluation.
@@ -65,6 +69,7 @@ struct Acc {
     adds: Vec<f64>,
     err: Vec<f64>,
     missed: usize,
+    iou: Vec<f64>,
 }
 
 impl Acc {
@@ -81,6 +86,7 @@ impl Acc {
             lt_2cm: metrics::fraction_below(&self.adds, metrics::YCB_LT_THRESHOLD),
             mean_err_m: if finite.is_empty() { f64::NAN } else { finite.iter().sum::<f64>() / finite.len() as f64 },
             missed: self.missed,
+            seg_iou: (!self.iou.is_empty()).then(|| self.iou.iter().sum::<f64>() / self.iou.len() as f64),
         }
     }
 }
@@ -267,8 +273,27 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
                     estimator.estimate_poses_blocking(&frame, &ProvidedMasks(masks), &options.estimate)?
                 }
                 MaskSource::Pipeline => {
+                    // Segment once, score the masks, then pose them (the same as the pipeline
+                    // with its SegNet stage).
                     let seg = estimator.segmenter()?;
-                    estimator.estimate_poses_blocking(&frame, &seg, &options.estimate)?
+                    let t0 = crate::clock::now_ms();
+                    let masks = futures_lite::future::block_on(crate::pipeline::Segmenter::segment(&seg, &frame))?;
+                    let segmentation_ms = crate::clock::now_ms() - t0;
+                    let mut scored = Vec::new();
+                    for (c, _) in &wanted {
+                        if scored.contains(c) {
+                            continue;
+                        }
+                        scored.push(*c);
+                        let truth: Vec<&crate::preprocess::Mask> =
+                            wanted.iter().filter(|(k, _)| k == c).map(|(_, o)| &o.mask).collect();
+                        let predicted = masks.iter().find(|m| m.class == *c).map(|m| &m.mask);
+                        per[*c].iou.push(mask_iou(predicted, &truth));
+                    }
+                    let mut r = estimator.estimate_poses_blocking(&frame, &ProvidedMasks(masks), &options.estimate)?;
+                    r.segmentation_ms = segmentation_ms;
+                    r.total_ms += segmentation_ms;
+                    r
                 }
             };
             *ms.entry("segmentation".into()).or_default() += result.segmentation_ms;
@@ -317,6 +342,7 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
         all.adds.extend(&acc.adds);
         all.err.extend(&acc.err);
         all.missed += acc.missed;
+        all.iou.extend(&acc.iou);
     }
     let curve_mm = (0..=100).map(|mm| metrics::fraction_below(&all.adds, mm as f64 / 1000.0 + 1e-12)).collect();
     Ok(Report {
@@ -330,11 +356,25 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
     })
 }
 
+/// IoU of `predicted` (none = empty) with the union of `truth` (all of the frame's size).
+fn mask_iou(predicted: Option<&crate::preprocess::Mask>, truth: &[&crate::preprocess::Mask]) -> f64 {
+    let Some(first) = truth.first() else { return 0.0 };
+    let n = first.data().len();
+    let (mut inter, mut union) = (0usize, 0usize);
+    for i in 0..n {
+        let t = truth.iter().any(|m| m.data().get(i).is_some_and(|&v| v != 0));
+        let p = predicted.is_some_and(|m| m.data().get(i).is_some_and(|&v| v != 0));
+        inter += (t && p) as usize;
+        union += (t || p) as usize;
+    }
+    if union == 0 { 0.0 } else { inter as f64 / union as f64 }
+}
+
 impl Report {
     /// The table as Markdown (the paper's columns).
     pub fn markdown(&self) -> String {
         let mut s = format!(
-            "Dataset `{}`, masks: {}, {} frames.\n\n| object | n | ADD(-S) < 0.1d | ADD-S AUC (10 cm) | ADD-S < 2 cm | mean error (mm) | missed |\n|---|---:|---:|---:|---:|---:|---:|\n",
+            "Dataset `{}`, masks: {}, {} frames.\n\n| object | n | ADD(-S) < 0.1d | ADD-S AUC (10 cm) | ADD-S < 2 cm | mean error (mm) | missed | seg. IoU |\n|---|---:|---:|---:|---:|---:|---:|---:|\n",
             self.dataset,
             match self.masks {
                 MaskSource::Gt => "ground truth",
@@ -344,14 +384,15 @@ impl Report {
         );
         for r in self.objects.iter().chain(std::iter::once(&self.overall)) {
             s += &format!(
-                "| {} | {} | {:.1} % | {:.1} % | {:.1} % | {:.1} | {} |\n",
+                "| {} | {} | {:.1} % | {:.1} % | {:.1} % | {:.1} | {} | {} |\n",
                 r.name,
                 r.count,
                 100.0 * r.add_01d,
                 100.0 * r.auc_adds,
                 100.0 * r.lt_2cm,
                 1000.0 * r.mean_err_m,
-                r.missed
+                r.missed,
+                r.seg_iou.map_or("–".to_string(), |v| format!("{:.1} %", 100.0 * v))
             );
         }
         s += "\nMean time per frame: ";
@@ -405,7 +446,7 @@ mod tests {
 
     #[test]
     fn rows_count_misses_as_failures() {
-        let acc = Acc { add_pass: vec![true, false, false, true], adds: vec![0.0, 0.01, f64::INFINITY, 0.03], err: vec![0.001, 0.05, f64::INFINITY, 0.002], missed: 1 };
+        let acc = Acc { add_pass: vec![true, false, false, true], adds: vec![0.0, 0.01, f64::INFINITY, 0.03], err: vec![0.001, 0.05, f64::INFINITY, 0.002], missed: 1, iou: vec![] };
         let r = acc.row("x".into(), Some(1));
         assert_eq!((r.count, r.missed), (4, 1));
         assert!((r.add_01d - 0.5).abs() < 1e-12);
@@ -415,5 +456,17 @@ mod tests {
         assert!((r.auc_adds - metrics::vocap_auc(&[0.0, 0.01, f64::INFINITY, 0.03], 0.1)).abs() < 1e-12);
         let report = Report { dataset: "d".into(), masks: MaskSource::Gt, frames: 1, objects: vec![r.clone()], overall: r, ms: BTreeMap::new(), curve_mm: vec![0.0; 101] };
         assert!(report.markdown().contains("| x | 4 | 50.0 % |"));
+    }
+
+    #[test]
+    fn iou_of_masks() {
+        use crate::preprocess::Mask;
+        let m = |v: &[u8]| Mask::new(4, 1, v.to_vec()).unwrap();
+        let (a, b) = (m(&[255, 255, 0, 0]), m(&[0, 255, 255, 0]));
+        assert!((mask_iou(Some(&a), &[&b]) - 1.0 / 3.0).abs() < 1e-12);
+        assert_eq!(mask_iou(None, &[&b]), 0.0);
+        assert_eq!(mask_iou(Some(&a), &[&a]), 1.0);
+        // Two instances of one class: their union is the truth.
+        assert_eq!(mask_iou(Some(&m(&[255, 255, 255, 0])), &[&a, &b]), 1.0);
     }
 }
