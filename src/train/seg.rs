@@ -36,6 +36,11 @@ pub struct SegTrainConfig {
     /// `flex` (CPU, default), `ndarray`, or a GPU backend of the build (see `training_device`).
     pub device: String,
     pub augment: Augment,
+    /// Class balancing exponent `γ`: pixels of class `c` weigh `(median_f / f_c)^γ`, `f_c` the
+    /// class's pixel frequency in the batch and `median_f` the median over the classes present
+    /// (SegNet's median frequency balancing at γ = 1; 0 = plain cross-entropy). Without it a
+    /// small SegNet settles on "all background" (objects cover ~5 % of the pixels).
+    pub class_balance: f32,
 }
 
 impl Default for SegTrainConfig {
@@ -51,6 +56,7 @@ impl Default for SegTrainConfig {
             device: "flex".into(),
             checkpoint_every: 25,
             augment: Augment { noise_trans: 0.0, ..Augment::default() },
+            class_balance: 0.5,
         }
     }
 }
@@ -63,6 +69,32 @@ pub fn cross_entropy(logits: Tensor<4>, labels: &[i64]) -> Tensor<1> {
     let logp = crate::nn::ops::log_softmax(logits, 1).reshape([b, l, h * w]).swap_dims(1, 2).reshape([b * h * w, l]);
     let idx = Tensor::<2, Int>::from_data(TensorData::new(labels.to_vec(), [b * h * w, 1]), &device);
     logp.gather(1, idx).mean().neg()
+}
+
+/// Cross-entropy with per-pixel `weights` (same layout as `labels`): `Σ w·(−log p) / Σ w`.
+pub fn weighted_cross_entropy(logits: Tensor<4>, labels: &[i64], weights: &[f32]) -> Tensor<1> {
+    let [b, l, h, w] = logits.dims();
+    let device = logits.device();
+    let n = b * h * w;
+    let logp = crate::nn::ops::log_softmax(logits, 1).reshape([b, l, h * w]).swap_dims(1, 2).reshape([n, l]);
+    let idx = Tensor::<2, Int>::from_data(TensorData::new(labels.to_vec(), [n, 1]), &device);
+    let total: f32 = weights.iter().sum::<f32>().max(f32::MIN_POSITIVE);
+    let wt = Tensor::<2>::from_data(TensorData::new(weights.iter().map(|w| w / total).collect::<Vec<f32>>(), [n, 1]), &device);
+    (logp.gather(1, idx) * wt).sum().neg()
+}
+
+/// Per-pixel weights of [`SegTrainConfig::class_balance`] for `labels`.
+pub fn class_balance_weights(labels: &[i64], gamma: f32) -> Vec<f32> {
+    let mut counts: std::collections::BTreeMap<i64, usize> = std::collections::BTreeMap::new();
+    for &l in labels {
+        *counts.entry(l).or_default() += 1;
+    }
+    let mut freqs: Vec<f64> = counts.values().map(|&c| c as f64).collect();
+    freqs.sort_by(f64::total_cmp);
+    let median = freqs.get(freqs.len() / 2).copied().unwrap_or(1.0);
+    let weight: std::collections::BTreeMap<i64, f32> =
+        counts.iter().map(|(&l, &c)| (l, (median / c as f64).powf(gamma as f64) as f32)).collect();
+    labels.iter().map(|l| weight.get(l).copied().unwrap_or(1.0)).collect()
 }
 
 pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Result<TrainState> {
@@ -155,7 +187,11 @@ pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Resu
                 let logits = segnet.forward(x)?;
                 let predicted = SegNet::labels(logits.clone().detach()).into_data().try_into_vec_as::<i64>().map_err(|e| Error::Backend(format!("{e:?}")))?;
                 errors.push(predicted.iter().zip(&target).filter(|(a, b)| a != b).count() as f64 / target.len().max(1) as f64);
-                let loss = cross_entropy(logits, &target) * (b as f32 / total as f32);
+                let loss = if config.class_balance > 0.0 {
+                    weighted_cross_entropy(logits, &target, &class_balance_weights(&target, config.class_balance))
+                } else {
+                    cross_entropy(logits, &target)
+                } * (b as f32 / total as f32);
                 let value = loss.clone().into_data().try_to_vec::<f32>().map_err(|e| Error::Backend(format!("{e:?}")))?[0];
                 if !value.is_finite() {
                     return Err(Error::Backend("training diverged: non-finite loss".into()));
@@ -187,4 +223,25 @@ pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Resu
 
 fn save(out: &Path, segnet: &SegNet, optim: &burn::optim::ModuleOptimizer, state: &TrainState, init: &[u8]) -> Result<()> {
     super::save_checkpoint(out, "segnet.bpk", SEGNET, &weights::save_bytes(&segnet.valid())?, optim, state, init)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn balance_weights_follow_median_frequency() {
+        // 6 background, 3 of class 1, 1 of class 2: median count 3.
+        let labels = [0, 0, 0, 0, 0, 0, 1, 1, 1, 2];
+        let w = class_balance_weights(&labels, 1.0);
+        assert!((w[0] - 0.5).abs() < 1e-6 && (w[6] - 1.0).abs() < 1e-6 && (w[9] - 3.0).abs() < 1e-6);
+        assert!(class_balance_weights(&labels, 0.0).iter().all(|&v| v == 1.0));
+        // Uniform weights give the plain cross-entropy.
+        let device = Device::flex();
+        let logits = Tensor::<4>::from_data(TensorData::new((0..30).map(|i| (i as f32 * 0.37).sin()).collect::<Vec<_>>(), [1, 3, 2, 5]), &device);
+        let l: Vec<i64> = labels.to_vec();
+        let a = cross_entropy(logits.clone(), &l).into_data().try_to_vec::<f32>().unwrap()[0];
+        let b = weighted_cross_entropy(logits, &l, &[2.0; 10]).into_data().try_to_vec::<f32>().unwrap()[0];
+        assert!((a - b).abs() < 1e-6, "{a} vs {b}");
+    }
 }
