@@ -34,7 +34,7 @@ for name in maskedfusion_posenet densefusion_posenet refiner segnet; do
 done
 
 echo "== browser tests (headless Chromium, wasm32)"
-export WASM_BINDGEN_TEST_TIMEOUT=600 WASM_BINDGEN_TEST_DRIVER_TIMEOUT=120
+export WASM_BINDGEN_TEST_TIMEOUT=1500 WASM_BINDGEN_TEST_DRIVER_TIMEOUT=120
 export CHROMEDRIVER=/usr/bin/chromedriver
 wasm-pack test --headless --chrome --chromedriver /usr/bin/chromedriver --release -- --test web --test web_nn -- --nocapture
 

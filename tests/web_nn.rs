@@ -9,11 +9,8 @@
 //! `maskedfusion convert … X.bpk.gz` into `MF_CONVERTED_FIXTURES`, default `.work/fixtures-bpk`)
 //! and embedded with `include_bytes!`; a missing file fails the build.
 //!
-//! WebGPU runs on SwiftShader in CI (a CPU emulation: ~90 s for one DenseFusion PoseNet), so there
-//! it covers every layer type with the refiner, SegNet (including the comparison-based max-unpool)
-//! and the DenseFusion PoseNet (PSPNet, fusion, heads; MaskedFusion only adds a second pass of the
-//! same CNN, a gather and one 1×1 conv). The MaskedFusion PoseNet and the full estimate run on
-//! both wasm CPU backends; on WebGPU they are `#[ignore]`d (they pass; ~1.5 min each there).
+//! WebGPU runs on SwiftShader in CI (a CPU emulation: ~90 s for one DenseFusion PoseNet); every
+//! case runs on every backend, WebGPU included (the browser suite takes ~6 min).
 #![cfg(target_arch = "wasm32")]
 
 #[macro_use]
@@ -238,18 +235,14 @@ async fn densefusion_posenet_webgpu() {
     posenet_matches_reference(Backend::WebGpu, densefusion_case(), &DENSEFUSION).await;
 }
 
-// MaskedFusion PoseNet and the full estimate on WebGPU: they pass, but take ~1.5 min each on
-// SwiftShader (~3.5 min together), past the browser suite's budget. Run them with
-// `wasm-pack test … -- --test web_nn -- --nocapture --include-ignored webgpu`.
+// MaskedFusion PoseNet and the full estimate on WebGPU: ~1.5 min each on SwiftShader.
 
 #[wasm_bindgen_test]
-#[ignore]
 async fn maskedfusion_posenet_webgpu() {
     posenet_matches_reference(Backend::WebGpu, maskedfusion_case(), &MASKEDFUSION).await;
 }
 
 #[wasm_bindgen_test]
-#[ignore]
 async fn full_estimate_webgpu() {
     full_estimate_matches_reference(Backend::WebGpu).await;
 }
