@@ -77,6 +77,20 @@ enum Command {
     Eval(EvalArgs),
     /// Estimate the 6D poses of the objects in one RGB-D frame; prints them as JSON.
     Estimate(EstimateArgs),
+    /// Copy one image of a BOP scene (e.g. from `render`) into a sample folder as the demo and
+    /// the SDK tests read it: `rgb.png`, `depth.png`, `label.png`, `camera.json` ({cam_K,
+    /// depth_scale}) and `scene_gt.json` (that image's ground-truth list, BOP units).
+    ExportSample {
+        /// The BOP scene folder (with `scene_camera.json`, `scene_gt.json`, `rgb/`, `depth/`, `label/`).
+        #[arg(long)]
+        scene: PathBuf,
+        /// The image id.
+        #[arg(long)]
+        image: u32,
+        /// The sample folder to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Convert a reference PyTorch checkpoint (`.pth`, zip or legacy pickle, or gzip of one) into
     /// burn's own weight format (burnpack), gzipped when OUT ends in `.gz`. Prints the network
     /// and the config that builds it (what `weights::load_bytes` needs) as JSON.
@@ -502,6 +516,7 @@ fn run() -> Result<()> {
         Command::Eval(args) => eval_command(&args)?,
         Command::Estimate(args) => estimate_command(&args)?,
         Command::Convert { input, output, network } => convert_command(&input, &output, network.as_deref())?,
+        Command::ExportSample { scene, image, out } => export_sample(&scene, image, &out)?,
         Command::Sample => {
             let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples");
             let dir = root.join("lmo-000003");
@@ -521,6 +536,31 @@ fn run() -> Result<()> {
     };
     println!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
     Ok(())
+}
+
+fn export_sample(scene: &Path, image: u32, out: &Path) -> Result<serde_json::Value> {
+    let json = |name: &str| -> Result<serde_json::Value> {
+        let p = scene.join(name);
+        serde_json::from_str(&read_text(&p)?).map_err(|e| Error::InvalidArgument(format!("{}: {e}", p.display())))
+    };
+    let key = image.to_string();
+    let camera = json("scene_camera.json")?;
+    let camera = camera.get(&key).ok_or_else(|| Error::InvalidArgument(format!("image {image} not in scene_camera.json")))?;
+    let gt = json("scene_gt.json")?;
+    let gt = gt.get(&key).ok_or_else(|| Error::InvalidArgument(format!("image {image} not in scene_gt.json")))?;
+    std::fs::create_dir_all(out).map_err(|e| Error::Io(format!("{}: {e}", out.display())))?;
+    for (from, to) in [("rgb", "rgb.png"), ("depth", "depth.png"), ("label", "label.png")] {
+        let src = scene.join(from).join(format!("{image:06}.png"));
+        std::fs::copy(&src, out.join(to)).map_err(|e| Error::Io(format!("{}: {e}", src.display())))?;
+    }
+    let cam = json!({ "cam_K": camera.get("cam_K"), "depth_scale": camera.get("depth_scale").cloned().unwrap_or(json!(1.0)) });
+    let write = |name: &str, v: &serde_json::Value| -> Result<()> {
+        let p = out.join(name);
+        std::fs::write(&p, serde_json::to_string(v).unwrap_or_default()).map_err(|e| Error::Io(format!("{}: {e}", p.display())))
+    };
+    write("camera.json", &cam)?;
+    write("scene_gt.json", gt)?;
+    Ok(json!({ "sample": out.display().to_string(), "objects": gt.as_array().map_or(0, |a| a.len()) }))
 }
 
 /// Runs the CLI on the process arguments; exits with status 2 and a typed message on error.

@@ -60,3 +60,46 @@ fn estimate_on_the_sample_with_its_masks() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("INVALID_WEIGHTS"));
 }
+
+#[test]
+fn render_then_export_a_sample_that_preprocess_reads() {
+    let objects = root().join("../shared/objects/lm");
+    assert!(objects.is_dir(), "shared object models not found at {}", objects.display());
+    let dir = std::env::temp_dir().join(format!("mf-cli-export-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = bin()
+        .args(["render", "--objects"])
+        .arg(&objects)
+        .arg("--out")
+        .arg(dir.join("data"))
+        .args(["--scenes", "1", "--images-per-scene", "1", "--seed", "5"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let sample = dir.join("sample");
+    let out = bin().arg("export-sample").arg("--scene").arg(dir.join("data/train_synt/000000")).args(["--image", "0", "--out"]).arg(&sample).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let gt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(sample.join("scene_gt.json")).unwrap()).unwrap();
+    let n = gt.as_array().unwrap().len();
+    assert!(n >= 1);
+    // The exported files are a frame the pre-processing reads, with the ground truth's objects.
+    let out = bin()
+        .arg("preprocess")
+        .arg("--rgb")
+        .arg(sample.join("rgb.png"))
+        .arg("--depth")
+        .arg(sample.join("depth.png"))
+        .arg("--intrinsics")
+        .arg(sample.join("camera.json"))
+        .arg("--labels")
+        .arg(sample.join("label.png"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let found = v["objects"].as_array().map_or(0, |a| a.len());
+    assert!(found >= 1 && found <= n, "{found} objects pre-processed, {n} in the ground truth");
+    // A missing image is a typed error.
+    let out = bin().arg("export-sample").arg("--scene").arg(dir.join("data/train_synt/000000")).args(["--image", "7", "--out"]).arg(dir.join("x")).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+}
