@@ -17,10 +17,9 @@ use crate::nn::PoseNet;
 use crate::preprocess::crop::SplitMix64;
 use crate::weights;
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsAccumulator, GradientsParams};
+use burn::optim::{GradientsAccumulator, GradientsParams};
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// Everything a PoseNet run needs (also its `config.json` in the run folder).
@@ -285,32 +284,12 @@ pub fn epoch_order(items: &[Item], rng: &mut SplitMix64) -> Vec<Item> {
 
 /// Trains PoseNet per `config`, in (and resuming from) the run folder `out`.
 pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Result<TrainState> {
-    std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
-    let config_json = serde_json::to_string_pretty(config).map_err(|e| Error::InvalidArgument(e.to_string()))?;
-    std::fs::write(out.join("config.json"), config_json).map_err(|e| io(out, e))?;
-    let init_bytes = std::fs::read(&config.init).map_err(|e| io(&config.init, e))?;
-    let bundle = Bundle::from_bytes(&init_bytes)?;
-    let header = bundle.header.clone();
+    let mut run = super::RunFolder::open(out, config, &config.init, "posenet.bpk", POSENET, "epoch,step,loss,dis_m,w,seconds")?;
+    let header = run.header.clone();
     let device = super::training_device(&config.device)?;
-    let mut state: TrainState = match std::fs::read_to_string(out.join("state.json")) {
-        Ok(s) => serde_json::from_str(&s).map_err(|e| Error::InvalidArgument(format!("state.json: {e}")))?,
-        Err(_) => TrainState::default(),
-    };
-    let resume = out.join("posenet.bpk").is_file();
-    let posenet_bytes = if resume {
-        std::fs::read(out.join("posenet.bpk")).map_err(|e| io(out, e))?
-    } else {
-        bundle.section(POSENET).ok_or_else(|| Error::InvalidWeights("init bundle has no PoseNet".into()))?.to_vec()
-    };
-    let mut posenet = weights::load_bytes(PoseNet::new(&header.config.posenet, &device)?, &posenet_bytes)?.train();
-    let mut optim = AdamConfig::new().init();
-    if resume && out.join("optimizer.bpk").is_file() {
-        let bytes = std::fs::read(out.join("optimizer.bpk")).map_err(|e| io(out, e))?;
-        optim = optim
-            .from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
-            .map_err(|e| Error::InvalidWeights(format!("optimizer checkpoint: {e:?}")))?;
-    }
-    let mut weight = state.weight.unwrap_or(config.weight);
+    let mut posenet = weights::load_bytes(PoseNet::new(&header.config.posenet, &device)?, &run.start_weights()?)?.train();
+    let mut optim = run.optimizer()?;
+    let mut weight = run.state.weight.unwrap_or(config.weight);
 
     // Index the data.
     let scene_dirs = find_scenes(&config.data)?;
@@ -322,24 +301,18 @@ pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Re
         return Err(Error::InvalidArgument("no training items: no annotated instance of the bundle's classes".into()));
     }
     let per_epoch = config.max_items_per_epoch.map_or(items.len(), |m| m.min(items.len()));
-    let mut log = std::fs::OpenOptions::new().create(true).append(true).open(out.join("log.csv")).map_err(|e| io(out, e))?;
-    if state.steps == 0 && state.position == 0 && state.epoch == 0 {
-        writeln!(log, "epoch,step,loss,dis_m,w,seconds").map_err(|e| io(out, e))?;
-    }
-    let start = std::time::Instant::now();
-    let base_seconds = state.seconds;
     let mut cache: Option<((usize, u32), crate::data::bop::Sample)> = None;
-    while state.epoch < config.epochs {
-        let mut order = epoch_order(&items, &mut SplitMix64::new(config.seed ^ (state.epoch as u64 + 1).wrapping_mul(0xA24B_AED4_963E_E407)));
+    while run.state.epoch < config.epochs {
+        let mut order = epoch_order(&items, &mut SplitMix64::new(config.seed ^ (run.state.epoch as u64 + 1).wrapping_mul(0xA24B_AED4_963E_E407)));
         order.truncate(per_epoch);
-        let mut bar = Progress::new(&format!("posenet epoch {}/{}", state.epoch + 1, config.epochs), per_epoch as u64, progress);
-        bar.advance(state.position as u64);
+        let mut bar = Progress::new(&format!("posenet epoch {}/{}", run.state.epoch + 1, config.epochs), per_epoch as u64, progress);
+        bar.advance(run.state.position as u64);
         let (mut sum_dis, mut count) = (0.0f64, 0usize);
         let mut pending: Vec<PoseExample> = Vec::with_capacity(config.batch);
-        while state.position < per_epoch {
-            let item = order[state.position];
-            let mut rng = SplitMix64::new(config.seed ^ ((state.epoch * per_epoch + state.position) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-            state.position += 1;
+        while run.state.position < per_epoch {
+            let item = order[run.state.position];
+            let mut rng = SplitMix64::new(config.seed ^ ((run.state.epoch * per_epoch + run.state.position) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            run.state.position += 1;
             bar.advance(1);
             let key = (item.scene, item.image_id);
             if cache.as_ref().is_none_or(|(k, _)| *k != key) {
@@ -364,7 +337,7 @@ pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Re
                 None => None,
             };
             pending.extend(example);
-            if pending.len() < config.batch.max(1) && state.position < per_epoch {
+            if pending.len() < config.batch.max(1) && run.state.position < per_epoch {
                 continue;
             }
             if pending.is_empty() {
@@ -385,34 +358,31 @@ pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Re
             };
             pending.clear();
             posenet = optim.step(config.lr, posenet, grads);
-            state.steps += 1;
-            let seconds = base_seconds + start.elapsed().as_secs_f64();
+            run.state.steps += 1;
+            let seconds = run.seconds();
             for (loss, dis) in losses.iter().zip(&distances) {
                 sum_dis += *dis as f64;
                 count += 1;
-                writeln!(log, "{},{},{loss:.6},{dis:.6},{},{seconds:.1}", state.epoch, state.steps, weight.w).map_err(|e| io(out, e))?;
+                let (epoch, steps) = (run.state.epoch, run.state.steps);
+                run.log(format_args!("{epoch},{steps},{loss:.6},{dis:.6},{},{seconds:.1}", weight.w))?;
             }
-            if state.steps % config.checkpoint_every.max(1) == 0 {
-                state.seconds = seconds;
-                state.weight = Some(weight);
-                checkpoint(out, &posenet, &optim, &state, &init_bytes)?;
+            if run.state.steps % config.checkpoint_every.max(1) == 0 {
+                run.state.weight = Some(weight);
+                run.checkpoint(&weights::save_bytes(&posenet.valid())?, &optim)?;
             }
         }
         let mean = if count > 0 { sum_dis / count as f64 } else { f64::NAN };
         weight.update(mean as f32);
-        state.epoch_mean_dis.push(mean);
-        state.epoch += 1;
-        state.position = 0;
-        state.seconds = base_seconds + start.elapsed().as_secs_f64();
-        state.weight = Some(weight);
-        checkpoint(out, &posenet, &optim, &state, &init_bytes)?;
+        run.state.epoch_mean_dis.push(mean);
+        run.state.weight = Some(weight);
+        run.end_epoch(&weights::save_bytes(&posenet.valid())?, &optim)?;
         if progress {
             eprintln!(
                 "epoch {} done: mean distance of the most confident point {:.1} mm, w {:.4}, total {}",
-                state.epoch,
+                run.state.epoch,
                 mean * 1000.0,
                 weight.w,
-                format_duration(state.seconds)
+                format_duration(run.state.seconds)
             );
         }
         if config.refine_margin.is_some_and(|m| mean < m as f64) {
@@ -439,11 +409,7 @@ pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Re
             break;
         }
     }
-    Ok(state)
-}
-
-fn checkpoint(out: &Path, posenet: &PoseNet, optim: &burn::optim::ModuleOptimizer, state: &TrainState, init: &[u8]) -> Result<()> {
-    super::save_checkpoint(out, "posenet.bpk", POSENET, &weights::save_bytes(&posenet.valid())?, optim, state, init)
+    Ok(run.state)
 }
 
 /// `bundle` with section `name` replaced by `data` (other sections kept as they are).

@@ -6,8 +6,8 @@
 
 use super::examples::{Augment, PoseExample, pose_example};
 use super::loss::refiner_loss;
-use super::pose::{Item, TrainState, class_model_points, example_tensors, find_scenes, index_items, shuffle};
-use crate::bundle::{Bundle, POSENET, REFINER};
+use super::pose::{Item, TrainState, class_model_points, epoch_order, example_tensors, find_scenes, index_items};
+use crate::bundle::{POSENET, REFINER};
 use crate::data::bop::BopScene;
 use crate::data::progress::Progress;
 use crate::error::{Error, Result};
@@ -16,10 +16,9 @@ use crate::pose::{quaternion_from_matrix, quaternion_matrix};
 use crate::preprocess::crop::SplitMix64;
 use crate::weights;
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsAccumulator, GradientsParams};
+use burn::optim::{GradientsAccumulator, GradientsParams};
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -135,31 +134,13 @@ pub fn refine_step(
 }
 
 pub fn train_refiner(config: &RefineTrainConfig, out: &Path, progress: bool) -> Result<TrainState> {
-    let io = |p: &Path, e: std::io::Error| Error::Io(format!("{}: {e}", p.display()));
-    std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
-    std::fs::write(out.join("config.json"), serde_json::to_string_pretty(config).unwrap_or_default()).map_err(|e| io(out, e))?;
-    let init_bytes = std::fs::read(&config.init).map_err(|e| io(&config.init, e))?;
-    let bundle = Bundle::from_bytes(&init_bytes)?;
-    let header = bundle.header.clone();
+    let mut run = super::RunFolder::open(out, config, &config.init, "refiner.bpk", REFINER, "epoch,step,loss,dis_m,iterations,seconds")?;
+    let header = run.header.clone();
     let device = super::training_device(&config.device)?;
-    let mut state: TrainState =
-        std::fs::read_to_string(out.join("state.json")).ok().and_then(|s| serde_json::from_str(&s).ok()).unwrap_or_default();
-    let posenet = weights::load_bytes(
-        PoseNet::new(&header.config.posenet, &device)?,
-        bundle.section(POSENET).ok_or_else(|| Error::InvalidWeights("no PoseNet".into()))?,
-    )?;
-    let resume = out.join("refiner.bpk").is_file();
-    let start_bytes = if resume {
-        std::fs::read(out.join("refiner.bpk")).map_err(|e| io(out, e))?
-    } else {
-        bundle.section(REFINER).ok_or_else(|| Error::InvalidWeights("init bundle has no refiner".into()))?.to_vec()
-    };
-    let mut refiner = weights::load_bytes(PoseRefineNet::new(&header.config.refiner, &device)?, &start_bytes)?.train();
-    let mut optim = AdamConfig::new().init();
-    if resume && out.join("optimizer.bpk").is_file() {
-        let b = std::fs::read(out.join("optimizer.bpk")).map_err(|e| io(out, e))?;
-        optim = optim.from_bytes(burn::tensor::Bytes::from_bytes_vec(b)).map_err(|e| Error::InvalidWeights(format!("{e:?}")))?;
-    }
+    let posenet_bytes = run.bundle()?.section(POSENET).ok_or_else(|| Error::InvalidWeights("init bundle has no PoseNet".into()))?.to_vec();
+    let posenet = weights::load_bytes(PoseNet::new(&header.config.posenet, &device)?, &posenet_bytes)?;
+    let mut refiner = weights::load_bytes(PoseRefineNet::new(&header.config.refiner, &device)?, &run.start_weights()?)?.train();
+    let mut optim = run.optimizer()?;
     let scenes: Vec<BopScene> = find_scenes(&config.data)?.iter().map(|d| BopScene::open(d)).collect::<Result<_>>()?;
     let obj_ids: Vec<u32> = header.classes.iter().map(|c| c.obj_id).collect();
     let model_points = class_model_points(&config.objects, &obj_ids, config.model_points)?;
@@ -168,57 +149,52 @@ pub fn train_refiner(config: &RefineTrainConfig, out: &Path, progress: bool) -> 
         return Err(Error::InvalidArgument("no training items".into()));
     }
     let per_epoch = config.max_items_per_epoch.map_or(items.len(), |m| m.min(items.len()));
-    let mut log = std::fs::OpenOptions::new().create(true).append(true).open(out.join("log.csv")).map_err(|e| io(out, e))?;
-    if !resume {
-        writeln!(log, "epoch,step,loss,dis_m,iterations,seconds").map_err(|e| io(out, e))?;
-    }
-    let start = std::time::Instant::now();
-    let base = state.seconds;
-    let mut accum = GradientsAccumulator::<PoseRefineNet>::new();
-    let mut in_batch = 0;
-    while state.epoch < config.epochs {
-        let mut order = items.clone();
-        shuffle(&mut order, &mut SplitMix64::new(config.seed ^ (state.epoch as u64 + 3).wrapping_mul(0xA24B_AED4_963E_E407)));
+    let mut cache: Option<((usize, u32), crate::data::bop::Sample)> = None;
+    while run.state.epoch < config.epochs {
+        let mut order = epoch_order(&items, &mut SplitMix64::new(config.seed ^ (run.state.epoch as u64 + 3).wrapping_mul(0xA24B_AED4_963E_E407)));
         order.truncate(per_epoch);
-        let mut bar = Progress::new(&format!("refiner epoch {}/{}", state.epoch + 1, config.epochs), per_epoch as u64, progress);
-        bar.advance(state.position as u64);
-        while state.position < per_epoch {
-            let Item { scene: s, image_id, gt_index: g } = order[state.position];
-            let mut rng = SplitMix64::new(config.seed ^ ((state.epoch * per_epoch + state.position) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-            state.position += 1;
+        let mut bar = Progress::new(&format!("refiner epoch {}/{}", run.state.epoch + 1, config.epochs), per_epoch as u64, progress);
+        bar.advance(run.state.position as u64);
+        let mut accum = GradientsAccumulator::<PoseRefineNet>::new();
+        let mut in_batch = 0;
+        while run.state.position < per_epoch {
+            let Item { scene: s, image_id, gt_index: g } = order[run.state.position];
+            let mut rng = SplitMix64::new(config.seed ^ ((run.state.epoch * per_epoch + run.state.position) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            run.state.position += 1;
             bar.advance(1);
-            let sample = scenes[s].sample(image_id)?;
-            let Some(object) = sample.objects.iter().find(|o| o.gt_index == g) else { continue };
-            let Some(c) = obj_ids.iter().position(|&id| id == object.obj_id) else { continue };
-            let Some(ex) = pose_example(&sample, object, c, header.classes[c].symmetric, &model_points[c], header.num_points, &header.config.posenet, &config.augment, &mut rng)? else {
-                continue;
-            };
-            let (losses, grads) = refine_step(&posenet, &refiner, &ex, config.iterations, &device)?;
-            for g in grads {
-                accum.accumulate(&refiner, g);
+            if cache.as_ref().is_none_or(|(k, _)| *k != (s, image_id)) {
+                cache = Some(((s, image_id), scenes[s].sample(image_id)?));
             }
-            in_batch += 1;
-            if in_batch == config.batch {
+            let Some((_, sample)) = cache.as_ref() else { continue };
+            let example = match sample.objects.iter().find(|o| o.gt_index == g) {
+                Some(object) => match obj_ids.iter().position(|&id| id == object.obj_id) {
+                    Some(c) => pose_example(sample, object, c, header.classes[c].symmetric, &model_points[c], header.num_points, &header.config.posenet, &config.augment, &mut rng)?,
+                    None => None,
+                },
+                None => None,
+            };
+            if let Some(ex) = example {
+                let (losses, grads) = refine_step(&posenet, &refiner, &ex, config.iterations, &device)?;
+                for g in grads {
+                    accum.accumulate(&refiner, g);
+                }
+                in_batch += 1;
+                let (epoch, steps, seconds) = (run.state.epoch, run.state.steps, run.seconds());
+                let last = losses.last().copied().unwrap_or(f32::NAN);
+                run.log(format_args!("{epoch},{steps},{last:.6},{last:.6},{},{seconds:.1}", losses.len()))?;
+            }
+            // A step per `batch` crops, and one at the epoch's end for the rest: checkpoints
+            // only ever fall between steps, so a resumed run loses no gradient.
+            if in_batch > 0 && (in_batch == config.batch.max(1) || run.state.position == per_epoch) {
                 refiner = optim.step(config.lr, refiner, accum.grads());
                 in_batch = 0;
-                state.steps += 1;
-            }
-            let seconds = base + start.elapsed().as_secs_f64();
-            let last = losses.last().copied().unwrap_or(f32::NAN);
-            writeln!(log, "{},{},{last:.6},{last:.6},{},{seconds:.1}", state.epoch, state.steps, losses.len()).map_err(|e| io(out, e))?;
-            if state.position % config.checkpoint_every == 0 {
-                state.seconds = seconds;
-                save(out, &refiner, &optim, &state, &init_bytes)?;
+                run.state.steps += 1;
+                if run.state.steps % config.checkpoint_every.max(1) == 0 {
+                    run.checkpoint(&weights::save_bytes(&refiner.valid())?, &optim)?;
+                }
             }
         }
-        state.epoch += 1;
-        state.position = 0;
-        state.seconds = base + start.elapsed().as_secs_f64();
-        save(out, &refiner, &optim, &state, &init_bytes)?;
+        run.end_epoch(&weights::save_bytes(&refiner.valid())?, &optim)?;
     }
-    Ok(state)
-}
-
-fn save(out: &Path, refiner: &PoseRefineNet, optim: &burn::optim::ModuleOptimizer, state: &TrainState, init: &[u8]) -> Result<()> {
-    super::save_checkpoint(out, "refiner.bpk", REFINER, &weights::save_bytes(&refiner.valid())?, optim, state, init)
+    Ok(run.state)
 }

@@ -6,7 +6,7 @@
 use super::examples::{Augment, jitter_colours};
 use super::pose::{TrainState, find_scenes};
 use crate::pipeline::segnet_input;
-use crate::bundle::{Bundle, SEGNET};
+use crate::bundle::SEGNET;
 use crate::data::bop::BopScene;
 use crate::data::progress::{Progress, format_duration};
 use crate::error::{Error, Result};
@@ -15,10 +15,9 @@ use crate::nn::reference::normalize_rgb;
 use crate::preprocess::crop::SplitMix64;
 use crate::weights;
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsAccumulator, GradientsParams};
+use burn::optim::{GradientsAccumulator, GradientsParams};
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -98,30 +97,12 @@ pub fn class_balance_weights(labels: &[i64], gamma: f32) -> Vec<f32> {
 }
 
 pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Result<TrainState> {
-    let io = |p: &Path, e: std::io::Error| Error::Io(format!("{}: {e}", p.display()));
-    std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
-    std::fs::write(out.join("config.json"), serde_json::to_string_pretty(config).unwrap_or_default()).map_err(|e| io(out, e))?;
-    let init_bytes = std::fs::read(&config.init).map_err(|e| io(&config.init, e))?;
-    let bundle = Bundle::from_bytes(&init_bytes)?;
-    let header = bundle.header.clone();
+    let mut run = super::RunFolder::open(out, config, &config.init, "segnet.bpk", SEGNET, "epoch,step,loss,pixel_error,lr,seconds")?;
+    let header = run.header.clone();
     let factor = header.segmentation_downscale.max(1);
     let device = super::training_device(&config.device)?;
-    let mut state: TrainState = std::fs::read_to_string(out.join("state.json"))
-        .ok()
-        .and_then(|s| serde_json::from_str(&s).ok())
-        .unwrap_or_default();
-    let resume = out.join("segnet.bpk").is_file();
-    let bytes = if resume {
-        std::fs::read(out.join("segnet.bpk")).map_err(|e| io(out, e))?
-    } else {
-        bundle.section(SEGNET).ok_or_else(|| Error::InvalidWeights("init bundle has no SegNet".into()))?.to_vec()
-    };
-    let mut segnet = weights::load_bytes(SegNet::new(&header.config.segnet, &device)?, &bytes)?.train();
-    let mut optim = AdamConfig::new().init();
-    if resume && out.join("optimizer.bpk").is_file() {
-        let b = std::fs::read(out.join("optimizer.bpk")).map_err(|e| io(out, e))?;
-        optim = optim.from_bytes(burn::tensor::Bytes::from_bytes_vec(b)).map_err(|e| Error::InvalidWeights(format!("{e:?}")))?;
-    }
+    let mut segnet = weights::load_bytes(SegNet::new(&header.config.segnet, &device)?, &run.start_weights()?)?.train();
+    let mut optim = run.optimizer()?;
     // Label value (object id in the images) → SegNet class.
     let mut lut = [0u8; 256];
     for c in &header.classes {
@@ -135,28 +116,22 @@ pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Resu
         return Err(Error::InvalidArgument("no training images".into()));
     }
     let per_epoch = config.max_items_per_epoch.map_or(items.len(), |m| m.min(items.len()));
-    let mut log = std::fs::OpenOptions::new().create(true).append(true).open(out.join("log.csv")).map_err(|e| io(out, e))?;
-    if !resume {
-        writeln!(log, "epoch,step,loss,pixel_error,lr,seconds").map_err(|e| io(out, e))?;
-    }
-    let start = std::time::Instant::now();
-    let base = state.seconds;
-    while state.epoch < config.epochs {
+    while run.state.epoch < config.epochs {
         let mut order = items.clone();
-        let mut rng = SplitMix64::new(config.seed ^ (state.epoch as u64 + 7).wrapping_mul(0xA24B_AED4_963E_E407));
+        let mut rng = SplitMix64::new(config.seed ^ (run.state.epoch as u64 + 7).wrapping_mul(0xA24B_AED4_963E_E407));
         for i in (1..order.len()).rev() {
             let j = (rng.next_u64() % (i as u64 + 1)) as usize;
             order.swap(i, j);
         }
         order.truncate(per_epoch);
-        let mut bar = Progress::new(&format!("segnet epoch {}/{}", state.epoch + 1, config.epochs), per_epoch as u64, progress);
-        bar.advance(state.position as u64);
+        let mut bar = Progress::new(&format!("segnet epoch {}/{}", run.state.epoch + 1, config.epochs), per_epoch as u64, progress);
+        bar.advance(run.state.position as u64);
         // Images of one batch (all the same padded size go through one forward pass).
         let mut pending: Vec<(Vec<f32>, Vec<i64>, usize, usize)> = Vec::new();
-        while state.position < per_epoch {
-            let (s, image_id) = order[state.position];
-            let mut rng = SplitMix64::new(config.seed ^ ((state.epoch * per_epoch + state.position) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-            state.position += 1;
+        while run.state.position < per_epoch {
+            let (s, image_id) = order[run.state.position];
+            let mut rng = SplitMix64::new(config.seed ^ ((run.state.epoch * per_epoch + run.state.position) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            run.state.position += 1;
             bar.advance(1);
             let sample = scenes[s].sample(image_id)?;
             if let Some((lw, lh, raw)) = scenes[s].labels(image_id)? {
@@ -170,7 +145,7 @@ pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Resu
                     pending.push((planes, labels.iter().map(|&l| l as i64).collect(), pw, ph));
                 }
             }
-            if pending.is_empty() || (pending.len() < config.batch.max(1) && state.position < per_epoch) {
+            if pending.is_empty() || (pending.len() < config.batch.max(1) && run.state.position < per_epoch) {
                 continue;
             }
             // Mixed sizes (datasets with several cameras): one pass per size, gradients added.
@@ -200,29 +175,21 @@ pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Resu
                 accum.accumulate(&segnet, GradientsParams::from_grads(loss.backward(), &segnet));
             }
             segnet = optim.step(config.lr, segnet, accum.grads());
-            state.steps += 1;
+            run.state.steps += 1;
             let value: f32 = values.iter().sum();
             let err = errors.iter().sum::<f64>() / errors.len().max(1) as f64;
-            let seconds = base + start.elapsed().as_secs_f64();
-            writeln!(log, "{},{},{value:.6},{err:.6},{},{seconds:.1}", state.epoch, state.steps, config.lr).map_err(|e| io(out, e))?;
-            if state.steps % config.checkpoint_every.max(1) == 0 {
-                state.seconds = seconds;
-                save(out, &segnet, &optim, &state, &init_bytes)?;
+            let (epoch, steps, seconds) = (run.state.epoch, run.state.steps, run.seconds());
+            run.log(format_args!("{epoch},{steps},{value:.6},{err:.6},{},{seconds:.1}", config.lr))?;
+            if run.state.steps % config.checkpoint_every.max(1) == 0 {
+                run.checkpoint(&weights::save_bytes(&segnet.valid())?, &optim)?;
             }
         }
-        state.epoch += 1;
-        state.position = 0;
-        state.seconds = base + start.elapsed().as_secs_f64();
-        save(out, &segnet, &optim, &state, &init_bytes)?;
+        run.end_epoch(&weights::save_bytes(&segnet.valid())?, &optim)?;
         if progress {
-            eprintln!("segnet epoch {} done, total {}", state.epoch, format_duration(state.seconds));
+            eprintln!("segnet epoch {} done, total {}", run.state.epoch, format_duration(run.state.seconds));
         }
     }
-    Ok(state)
-}
-
-fn save(out: &Path, segnet: &SegNet, optim: &burn::optim::ModuleOptimizer, state: &TrainState, init: &[u8]) -> Result<()> {
-    super::save_checkpoint(out, "segnet.bpk", SEGNET, &weights::save_bytes(&segnet.valid())?, optim, state, init)
+    Ok(run.state)
 }
 
 #[cfg(test)]
