@@ -282,6 +282,44 @@ pub fn epoch_order(items: &[Item], rng: &mut SplitMix64) -> Vec<Item> {
     order
 }
 
+/// The crops of a PoseNet or refiner run: the scenes, every usable instance, the loss's model
+/// points per class, and the last decoded image (items come grouped by image, see
+/// [`epoch_order`]).
+pub struct PoseData {
+    scenes: Vec<BopScene>,
+    obj_ids: Vec<u32>,
+    model_points: Vec<Vec<[f32; 3]>>,
+    /// Every usable instance.
+    pub items: Vec<Item>,
+    cache: Option<((usize, u32), crate::data::bop::Sample)>,
+}
+
+impl PoseData {
+    /// Indexes `data` for the classes of `header`.
+    pub fn open(data: &[PathBuf], objects: &Path, header: &crate::bundle::Header, model_points: usize, min_visib: f64) -> Result<Self> {
+        let scenes: Vec<BopScene> = find_scenes(data)?.iter().map(|d| BopScene::open(d)).collect::<Result<_>>()?;
+        let obj_ids: Vec<u32> = header.classes.iter().map(|c| c.obj_id).collect();
+        let model_points = class_model_points(objects, &obj_ids, model_points)?;
+        let items = index_items(&scenes, &obj_ids, min_visib);
+        if items.is_empty() {
+            return Err(Error::InvalidArgument("no training items: no annotated instance of the bundle's classes".into()));
+        }
+        Ok(Self { scenes, obj_ids, model_points, items, cache: None })
+    }
+
+    /// The example of `item` (`None` when its mask leaves nothing to crop).
+    pub fn example(&mut self, item: Item, header: &crate::bundle::Header, augment: &Augment, rng: &mut SplitMix64) -> Result<Option<PoseExample>> {
+        let key = (item.scene, item.image_id);
+        if self.cache.as_ref().is_none_or(|(k, _)| *k != key) {
+            self.cache = Some((key, self.scenes[item.scene].sample(item.image_id)?));
+        }
+        let Some((_, sample)) = self.cache.as_ref() else { return Ok(None) };
+        let Some(object) = sample.objects.iter().find(|o| o.gt_index == item.gt_index) else { return Ok(None) };
+        let Some(c) = self.obj_ids.iter().position(|&id| id == object.obj_id) else { return Ok(None) };
+        pose_example(sample, object, c, header.classes[c].symmetric, &self.model_points[c], header.num_points, &header.config.posenet, augment, rng)
+    }
+}
+
 /// Trains PoseNet per `config`, in (and resuming from) the run folder `out`.
 pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Result<TrainState> {
     let mut run = super::RunFolder::open(out, config, &config.init, "posenet.bpk", POSENET, "epoch,step,loss,dis_m,w,seconds")?;
@@ -291,19 +329,10 @@ pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Re
     let mut optim = run.optimizer()?;
     let mut weight = run.state.weight.unwrap_or(config.weight);
 
-    // Index the data.
-    let scene_dirs = find_scenes(&config.data)?;
-    let scenes: Vec<BopScene> = scene_dirs.iter().map(|d| BopScene::open(d)).collect::<Result<_>>()?;
-    let obj_ids: Vec<u32> = header.classes.iter().map(|c| c.obj_id).collect();
-    let model_points = class_model_points(&config.objects, &obj_ids, config.model_points)?;
-    let items = index_items(&scenes, &obj_ids, config.min_visib);
-    if items.is_empty() {
-        return Err(Error::InvalidArgument("no training items: no annotated instance of the bundle's classes".into()));
-    }
-    let per_epoch = config.max_items_per_epoch.map_or(items.len(), |m| m.min(items.len()));
-    let mut cache: Option<((usize, u32), crate::data::bop::Sample)> = None;
+    let mut data = PoseData::open(&config.data, &config.objects, &header, config.model_points, config.min_visib)?;
+    let per_epoch = config.max_items_per_epoch.map_or(data.items.len(), |m| m.min(data.items.len()));
     while run.state.epoch < config.epochs {
-        let mut order = epoch_order(&items, &mut SplitMix64::new(config.seed ^ (run.state.epoch as u64 + 1).wrapping_mul(0xA24B_AED4_963E_E407)));
+        let mut order = epoch_order(&data.items, &mut SplitMix64::new(config.seed ^ (run.state.epoch as u64 + 1).wrapping_mul(0xA24B_AED4_963E_E407)));
         order.truncate(per_epoch);
         let mut bar = Progress::new(&format!("posenet epoch {}/{}", run.state.epoch + 1, config.epochs), per_epoch as u64, progress);
         bar.advance(run.state.position as u64);
@@ -314,28 +343,7 @@ pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Re
             let mut rng = SplitMix64::new(config.seed ^ ((run.state.epoch * per_epoch + run.state.position) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
             run.state.position += 1;
             bar.advance(1);
-            let key = (item.scene, item.image_id);
-            if cache.as_ref().is_none_or(|(k, _)| *k != key) {
-                cache = Some((key, scenes[item.scene].sample(item.image_id)?));
-            }
-            let Some((_, sample)) = cache.as_ref() else { continue };
-            let example = match sample.objects.iter().find(|o| o.gt_index == item.gt_index) {
-                Some(object) => match obj_ids.iter().position(|&id| id == object.obj_id) {
-                    Some(class_index) => pose_example(
-                        sample,
-                        object,
-                        class_index,
-                        header.classes[class_index].symmetric,
-                        &model_points[class_index],
-                        header.num_points,
-                        &header.config.posenet,
-                        &config.augment,
-                        &mut rng,
-                    )?,
-                    None => None,
-                },
-                None => None,
-            };
+            let example = data.example(item, &header, &config.augment, &mut rng)?;
             pending.extend(example);
             if pending.len() < config.batch.max(1) && run.state.position < per_epoch {
                 continue;

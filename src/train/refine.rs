@@ -4,11 +4,10 @@
 //! composed with its (detached) correction for the next pass. Same run-folder layout as PoseNet
 //! training (`refiner.bpk`, ...).
 
-use super::examples::{Augment, PoseExample, pose_example};
+use super::examples::{Augment, PoseExample};
 use super::loss::refiner_loss;
-use super::pose::{Item, TrainState, class_model_points, epoch_order, example_tensors, find_scenes, index_items};
+use super::pose::{PoseData, TrainState, epoch_order, example_tensors};
 use crate::bundle::{POSENET, REFINER};
-use crate::data::bop::BopScene;
 use crate::data::progress::Progress;
 use crate::error::{Error, Result};
 use crate::nn::{PoseNet, PoseRefineNet};
@@ -141,38 +140,21 @@ pub fn train_refiner(config: &RefineTrainConfig, out: &Path, progress: bool) -> 
     let posenet = weights::load_bytes(PoseNet::new(&header.config.posenet, &device)?, &posenet_bytes)?;
     let mut refiner = weights::load_bytes(PoseRefineNet::new(&header.config.refiner, &device)?, &run.start_weights()?)?.train();
     let mut optim = run.optimizer()?;
-    let scenes: Vec<BopScene> = find_scenes(&config.data)?.iter().map(|d| BopScene::open(d)).collect::<Result<_>>()?;
-    let obj_ids: Vec<u32> = header.classes.iter().map(|c| c.obj_id).collect();
-    let model_points = class_model_points(&config.objects, &obj_ids, config.model_points)?;
-    let items = index_items(&scenes, &obj_ids, config.min_visib);
-    if items.is_empty() {
-        return Err(Error::InvalidArgument("no training items".into()));
-    }
-    let per_epoch = config.max_items_per_epoch.map_or(items.len(), |m| m.min(items.len()));
-    let mut cache: Option<((usize, u32), crate::data::bop::Sample)> = None;
+    let mut data = PoseData::open(&config.data, &config.objects, &header, config.model_points, config.min_visib)?;
+    let per_epoch = config.max_items_per_epoch.map_or(data.items.len(), |m| m.min(data.items.len()));
     while run.state.epoch < config.epochs {
-        let mut order = epoch_order(&items, &mut SplitMix64::new(config.seed ^ (run.state.epoch as u64 + 3).wrapping_mul(0xA24B_AED4_963E_E407)));
+        let mut order = epoch_order(&data.items, &mut SplitMix64::new(config.seed ^ (run.state.epoch as u64 + 3).wrapping_mul(0xA24B_AED4_963E_E407)));
         order.truncate(per_epoch);
         let mut bar = Progress::new(&format!("refiner epoch {}/{}", run.state.epoch + 1, config.epochs), per_epoch as u64, progress);
         bar.advance(run.state.position as u64);
         let mut accum = GradientsAccumulator::<PoseRefineNet>::new();
         let mut in_batch = 0;
         while run.state.position < per_epoch {
-            let Item { scene: s, image_id, gt_index: g } = order[run.state.position];
+            let item = order[run.state.position];
             let mut rng = SplitMix64::new(config.seed ^ ((run.state.epoch * per_epoch + run.state.position) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
             run.state.position += 1;
             bar.advance(1);
-            if cache.as_ref().is_none_or(|(k, _)| *k != (s, image_id)) {
-                cache = Some(((s, image_id), scenes[s].sample(image_id)?));
-            }
-            let Some((_, sample)) = cache.as_ref() else { continue };
-            let example = match sample.objects.iter().find(|o| o.gt_index == g) {
-                Some(object) => match obj_ids.iter().position(|&id| id == object.obj_id) {
-                    Some(c) => pose_example(sample, object, c, header.classes[c].symmetric, &model_points[c], header.num_points, &header.config.posenet, &config.augment, &mut rng)?,
-                    None => None,
-                },
-                None => None,
-            };
+            let example = data.example(item, &header, &config.augment, &mut rng)?;
             if let Some(ex) = example {
                 let (losses, grads) = refine_step(&posenet, &refiner, &ex, config.iterations, &device)?;
                 for g in grads {
