@@ -266,3 +266,28 @@ fn tiny_rendered_set_lowers_the_loss_and_switches_to_the_refiner() {
     train_posenet(&PoseTrainConfig { epochs: 7, ..config }, &out, false).unwrap();
     assert!(out.join("refine/refiner.bpk").is_file() && out.join("refine/bundle.mfb").is_file());
 }
+
+#[test]
+fn segnet_trains_with_batch_statistics_and_infers_with_running_ones() {
+    use maskedfusion::nn::SegNet;
+    let config = NetConfig::lite().segnet;
+    let device = Device::flex().autodiff();
+    let segnet = SegNet::new(&config, &device).unwrap().train();
+    let before = segnet.encoder[0][0].bn.running_mean.value_sync().into_data().try_to_vec::<f32>().unwrap();
+    assert!(before.iter().all(|&v| v == 0.0));
+    let values: Vec<f32> = (0..2 * 3 * 64 * 64).map(|i| ((i as f32) * 0.731).sin() * 2.0 + 0.5).collect();
+    let x = Tensor::<4>::from_data(TensorData::new(values.clone(), [2, 3, 64, 64]), &device);
+    let _ = segnet.forward(x).unwrap();
+    // Training mode: the forward pass moved the running mean towards the batch mean.
+    let after = segnet.encoder[0][0].bn.running_mean.value_sync().into_data().try_to_vec::<f32>().unwrap();
+    assert!(after.iter().any(|&v| v != 0.0), "running statistics were not updated: {after:?}");
+    // Inference (no autodiff) is deterministic and uses those statistics: same input, same output.
+    let eval = segnet.valid();
+    let plain = Device::flex();
+    let run = |v: &[f32]| eval.forward(Tensor::<4>::from_data(TensorData::new(v.to_vec(), [2, 3, 64, 64]), &plain)).unwrap().into_data().try_to_vec::<f32>().unwrap();
+    assert_eq!(run(&values), run(&values));
+    // Checkpoints carry the running statistics.
+    let loaded = weights::load_bytes(SegNet::new(&config, &plain).unwrap(), &weights::save_bytes(&eval).unwrap()).unwrap();
+    let saved = loaded.encoder[0][0].bn.running_mean.value_sync().into_data().try_to_vec::<f32>().unwrap();
+    assert_eq!(saved, after);
+}

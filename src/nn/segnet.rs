@@ -51,8 +51,16 @@ impl ConvBnRelu {
         Self { conv: conv3x3(input, output, device), bn: BatchNormConfig::new(output).init(device) }
     }
 
+    /// Inference uses the running statistics (the reference's eval mode, written out so that
+    /// every backend computes it the same way); training on an autodiff device uses burn's
+    /// batch-statistics path, which also updates the running statistics.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        relu(batch_norm_eval(&self.bn, self.conv.forward(x)))
+        let y = self.conv.forward(x);
+        if y.device().is_autodiff() {
+            relu(self.bn.forward(y))
+        } else {
+            relu(batch_norm_eval(&self.bn, y))
+        }
     }
 }
 
