@@ -77,6 +77,26 @@ enum Command {
     Eval(EvalArgs),
     /// Estimate the 6D poses of the objects in one RGB-D frame; prints them as JSON.
     Estimate(EstimateArgs),
+    /// Assemble a bundle from trained runs: the base bundle (e.g. the PoseNet run's
+    /// `bundle.mfb`) with the SegNet and/or refiner sections taken from other bundles of the same
+    /// classes and network config; an optional new description. Prints the sections and sizes.
+    ComposeBundle {
+        #[arg(long)]
+        base: PathBuf,
+        /// Bundle whose `segnet` section (and segmentation scale) replaces the base's.
+        #[arg(long)]
+        segnet: Option<PathBuf>,
+        /// Bundle whose `refiner` section replaces the base's.
+        #[arg(long)]
+        refiner: Option<PathBuf>,
+        /// Drop the refiner section (an untrained refiner must not ship).
+        #[arg(long)]
+        no_refiner: bool,
+        #[arg(long)]
+        description: Option<String>,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Copy one image of a BOP scene (e.g. from `render`) into a sample folder as the demo and
     /// the SDK tests read it: `rgb.png`, `depth.png`, `label.png`, `camera.json` ({cam_K,
     /// depth_scale}) and `scene_gt.json` (that image's ground-truth list, BOP units).
@@ -517,6 +537,12 @@ fn run() -> Result<()> {
         Command::Estimate(args) => estimate_command(&args)?,
         Command::Convert { input, output, network } => convert_command(&input, &output, network.as_deref())?,
         Command::ExportSample { scene, image, out } => export_sample(&scene, image, &out)?,
+        Command::ComposeBundle { base, segnet, refiner, no_refiner, description, out } => {
+            let bytes = compose_bundle(&base, segnet.as_deref(), refiner.as_deref(), no_refiner, description.as_deref())?;
+            std::fs::write(&out, &bytes).map_err(|e| Error::Io(format!("{}: {e}", out.display())))?;
+            let b = crate::bundle::Bundle::from_bytes(&bytes)?;
+            json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "sections": b.header.sections.iter().map(|s| json!({"name": s.name, "bytes": s.length})).collect::<Vec<_>>() })
+        }
         Command::Sample => {
             let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples");
             let dir = root.join("lmo-000003");
@@ -536,6 +562,46 @@ fn run() -> Result<()> {
     };
     println!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
     Ok(())
+}
+
+/// See [`Command::ComposeBundle`].
+pub fn compose_bundle(base: &Path, segnet: Option<&Path>, refiner: Option<&Path>, no_refiner: bool, description: Option<&str>) -> Result<Vec<u8>> {
+    use crate::bundle::{Bundle, BundleBuilder, REFINER, SEGNET};
+    let base = Bundle::from_bytes(&read(base)?)?;
+    let load = |p: &Path, what: &str| -> Result<Bundle> {
+        let b = Bundle::from_bytes(&read(p)?)?;
+        if b.header.classes != base.header.classes {
+            return Err(Error::InvalidArgument(format!("{}: its classes differ from the base bundle's", p.display())));
+        }
+        let same = match what {
+            SEGNET => b.header.config.segnet == base.header.config.segnet,
+            _ => b.header.config.refiner == base.header.config.refiner,
+        };
+        if !same {
+            return Err(Error::InvalidArgument(format!("{}: its {what} config differs from the base bundle's", p.display())));
+        }
+        Ok(b)
+    };
+    let seg = segnet.map(|p| load(p, SEGNET)).transpose()?;
+    let refi = refiner.map(|p| load(p, REFINER)).transpose()?;
+    let h = &base.header;
+    let downscale = seg.as_ref().map_or(h.segmentation_downscale, |s| s.header.segmentation_downscale);
+    let mut builder = BundleBuilder::new(h.config.clone(), h.classes.clone(), h.num_points, description.unwrap_or(&h.description))
+        .segmentation_downscale(downscale);
+    for s in &h.sections {
+        let from = match s.name.as_str() {
+            SEGNET => seg.as_ref().unwrap_or(&base),
+            REFINER if no_refiner => continue,
+            REFINER => refi.as_ref().unwrap_or(&base),
+            _ => &base,
+        };
+        let data = from.section(&s.name).ok_or_else(|| Error::InvalidWeights(format!("bundle has no {} section", s.name)))?;
+        builder = builder.section(&s.name, data)?;
+    }
+    if let (Some(r), false) = (&refi, h.sections.iter().any(|s| s.name == REFINER)) {
+        builder = builder.section(REFINER, r.section(REFINER).ok_or_else(|| Error::InvalidWeights("refiner bundle has no refiner".into()))?)?;
+    }
+    builder.to_bytes()
 }
 
 fn export_sample(scene: &Path, image: u32, out: &Path) -> Result<serde_json::Value> {

@@ -103,3 +103,55 @@ fn render_then_export_a_sample_that_preprocess_reads() {
     let out = bin().arg("export-sample").arg("--scene").arg(dir.join("data/train_synt/000000")).args(["--image", "7", "--out"]).arg(dir.join("x")).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
 }
+
+#[test]
+fn compose_bundle_takes_sections_from_runs_and_checks_they_fit() {
+    use maskedfusion::bundle::{Bundle, BundleBuilder, POSENET, REFINER, SEGNET};
+    let objects = root().join("../shared/objects/lm");
+    assert!(objects.is_dir(), "shared object models not found at {}", objects.display());
+    let dir = std::env::temp_dir().join(format!("mf-cli-compose-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (a, b) = (dir.join("a.mfb"), dir.join("b.mfb"));
+    for p in [&a, &b] {
+        let out = bin().args(["init-bundle", "--objects"]).arg(&objects).arg("--out").arg(p).output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    }
+    let out = dir.join("c.mfb");
+    let run = bin()
+        .arg("compose-bundle")
+        .arg("--base")
+        .arg(&a)
+        .arg("--segnet")
+        .arg(&b)
+        .args(["--no-refiner", "--description", "composed"])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let (ba, bb) = (Bundle::from_bytes(&std::fs::read(&a).unwrap()).unwrap(), Bundle::from_bytes(&std::fs::read(&b).unwrap()).unwrap());
+    let c = Bundle::from_bytes(&std::fs::read(&out).unwrap()).unwrap();
+    // Freshly initialised networks differ between the two bundles, so the origin is visible.
+    assert_ne!(ba.section(SEGNET), bb.section(SEGNET));
+    assert_eq!(c.section(SEGNET), bb.section(SEGNET));
+    assert_eq!(c.section(POSENET), ba.section(POSENET));
+    assert!(c.section(REFINER).is_none());
+    assert_eq!(c.header.description, "composed");
+    assert_eq!(c.header.classes, ba.header.classes);
+    assert!(c.mesh(ba.header.classes[0].obj_id).is_some(), "display meshes are kept");
+    // A bundle with another class table does not fit.
+    let h = &ba.header;
+    let mut classes = h.classes.clone();
+    classes[0].name = "not the same object".into();
+    let other = BundleBuilder::new(h.config.clone(), classes, h.num_points, "renamed class")
+        .section(SEGNET, ba.section(SEGNET).unwrap())
+        .unwrap()
+        .section(POSENET, ba.section(POSENET).unwrap())
+        .unwrap()
+        .to_bytes()
+        .unwrap();
+    let o = dir.join("other.mfb");
+    std::fs::write(&o, other).unwrap();
+    let err = maskedfusion::cli::compose_bundle(&a, Some(&o), None, false, None).unwrap_err();
+    assert!(err.to_string().contains("classes differ"), "{err}");
+}
