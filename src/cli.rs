@@ -61,7 +61,8 @@ struct FrameArgs {
 enum Command {
     /// Pre-process one frame and print per-object crops and clouds as JSON.
     Preprocess(FrameArgs),
-    /// Pre-process the bundled sample frame (with its ground truth).
+    /// The main job: the default model on the bundled samples, scored against their ground
+    /// truth (without a default model: pre-processing of the LM-O sample).
     Sample,
     /// Write a model bundle with freshly initialised (untrained) networks for the objects of a
     /// BOP models folder (`models_info.json`, optional `names.json`, `obj_NNNNNN.ply` in mm):
@@ -543,25 +544,100 @@ fn run() -> Result<()> {
             let b = crate::bundle::Bundle::from_bytes(&bytes)?;
             json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "sections": b.header.sections.iter().map(|s| json!({"name": s.name, "bytes": s.length})).collect::<Vec<_>>() })
         }
-        Command::Sample => {
-            let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples");
-            let dir = root.join("lmo-000003");
-            preprocess_frame(&FrameArgs {
-                rgb: dir.join("rgb.png"),
-                depth: dir.join("depth.png"),
-                intrinsics: dir.join("camera.json"),
-                depth_scale: None,
-                labels: dir.join("label.png"),
-                points: 500,
-                min_pixels: 100,
-                seed: 0,
-                gt: Some(dir.join("scene_gt.json")),
-                model_points: Some(root.join("lm_model_points.json")),
-            })?
-        }
+        Command::Sample => sample_command()?,
     };
-    println!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
+    // A closed pipe (`| head`) is not an error worth a panic.
+    let _ = std::io::Write::write_all(&mut std::io::stdout(), format!("{}\n", serde_json::to_string_pretty(&out).unwrap_or_default()).as_bytes());
     Ok(())
+}
+
+/// `sample`: with an embedded default model, the whole pipeline on every bundled sample
+/// (`samples/index.json`), each pose scored against the sample's ground truth (ADD, ADD-S for
+/// symmetric objects, pass = below 10 % of the diameter); without one, `preprocess` on
+/// `samples/lmo-000003` with its ground truth.
+fn sample_command() -> Result<serde_json::Value> {
+    use crate::pipeline::{EstimateOptions, Estimator, ObjectMask, ProvidedMasks};
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples");
+    let Some(model) = default_model() else {
+        let dir = root.join("lmo-000003");
+        let mut out = preprocess_frame(&FrameArgs {
+            rgb: dir.join("rgb.png"),
+            depth: dir.join("depth.png"),
+            intrinsics: dir.join("camera.json"),
+            depth_scale: None,
+            labels: dir.join("label.png"),
+            points: 500,
+            min_pixels: 100,
+            seed: 0,
+            gt: Some(dir.join("scene_gt.json")),
+            model_points: Some(root.join("lm_model_points.json")),
+        })?;
+        out["note"] = json!("this build has no default model (models/default.mfb): pre-processing only");
+        return Ok(out);
+    };
+    let parse = |p: &Path| -> Result<serde_json::Value> {
+        serde_json::from_str(&read_text(p)?).map_err(|e| Error::InvalidArgument(format!("{}: {e}", p.display())))
+    };
+    let bundle = crate::bundle::Bundle::from_bytes(model)?;
+    let estimator = Estimator::from_bundle(&bundle, burn::prelude::Device::flex())?;
+    let index = parse(&root.join("index.json"))?;
+    let models = parse(&root.join("lm_model_points.json"))?;
+    let mut out = Vec::new();
+    for entry in index.as_array().into_iter().flatten() {
+        let dir = root.join(entry["dir"].as_str().unwrap_or_default());
+        let frame = load_frame(&dir.join("rgb.png"), &dir.join("depth.png"), &dir.join("camera.json"), None)?;
+        let options = EstimateOptions::default();
+        let result = if entry["masks"].as_bool() == Some(true) {
+            let (w, h) = (frame.width() as usize, frame.height() as usize);
+            let labels = load_labels(&dir.join("label.png"), w, h)?;
+            let mut masks = Vec::new();
+            for (class, c) in estimator.classes().iter().enumerate() {
+                if c.obj_id < 256 && labels.contains(&(c.obj_id as u8)) {
+                    masks.push(ObjectMask { class, mask: Mask::from_labels(w, h, &labels, c.obj_id as u8)? });
+                }
+            }
+            estimator.estimate_poses_blocking(&frame, &ProvidedMasks(masks), &options)?
+        } else {
+            estimator.estimate_poses_blocking(&frame, &estimator.segmenter()?, &options)?
+        };
+        let gt = parse(&dir.join("scene_gt.json"))?;
+        let mut objects = Vec::new();
+        let mut passed = 0;
+        for g in gt.as_array().into_iter().flatten() {
+            let id = g["obj_id"].as_u64().unwrap_or(0);
+            let Some(model) = models.get(id.to_string()) else { continue };
+            let r: Vec<f64> = serde_json::from_value(g["cam_R_m2c"].clone()).map_err(|e| Error::InvalidArgument(e.to_string()))?;
+            let t: Vec<f64> = serde_json::from_value(g["cam_t_m2c"].clone()).map_err(|e| Error::InvalidArgument(e.to_string()))?;
+            if r.len() != 9 || t.len() != 3 {
+                return Err(Error::InvalidArgument("gt pose must have 9 + 3 numbers".into()));
+            }
+            let truth = Pose::from_rotation([[r[0], r[1], r[2]], [r[3], r[4], r[5]], [r[6], r[7], r[8]]], [t[0] / 1e3, t[1] / 1e3, t[2] / 1e3])?;
+            let pts: Vec<[f64; 3]> = serde_json::from_value(model["points"].clone()).map_err(|e| Error::InvalidArgument(e.to_string()))?;
+            let diameter = model["diameter_m"].as_f64().unwrap_or(f64::NAN);
+            let name = model["name"].clone();
+            match result.objects.iter().find(|o| o.obj_id as u64 == id) {
+                Some(o) => {
+                    let err = if model["symmetric"].as_bool() == Some(true) {
+                        metrics::adds_est2gt(&pts, &truth, &o.pose)?.0
+                    } else {
+                        metrics::add(&pts, &truth, &o.pose)?
+                    };
+                    let pass = metrics::linemod_pass(err, diameter);
+                    passed += pass as usize;
+                    objects.push(json!({
+                        "obj_id": id, "name": name, "confidence": o.confidence, "translation_m": o.pose.translation,
+                        "error_mm": (err * 1e4).round() / 10.0, "threshold_mm": (diameter * 1e4).round() / 100.0, "pass": pass,
+                    }));
+                }
+                None => objects.push(json!({ "obj_id": id, "name": name, "found": false, "pass": false })),
+            }
+        }
+        out.push(json!({
+            "sample": entry["dir"], "name": entry["name"], "masks": if entry["masks"].as_bool() == Some(true) { "annotated" } else { "SegNet" },
+            "passed": format!("{passed}/{}", objects.len()), "total_ms": (result.total_ms * 10.0).round() / 10.0, "objects": objects,
+        }));
+    }
+    Ok(json!({ "model": bundle.header.description, "samples": out }))
 }
 
 /// See [`Command::ComposeBundle`].
