@@ -155,3 +155,29 @@ fn compose_bundle_takes_sections_from_runs_and_checks_they_fit() {
     let err = maskedfusion::cli::compose_bundle(&a, Some(&o), None, false, None).unwrap_err();
     assert!(err.to_string().contains("classes differ"), "{err}");
 }
+
+#[test]
+fn sample_is_the_main_job() {
+    let out = bin().arg("sample").output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    if root().join("models/default.mfb").is_file() {
+        // The shipped model on the bundled samples: every synthetic sample (SegNet masks) must
+        // have all its objects found and posed within 10 % of their diameter.
+        let samples = v["samples"].as_array().expect("per-sample results");
+        assert!(!samples.is_empty());
+        for s in samples.iter().filter(|s| s["masks"] == "SegNet") {
+            for o in s["objects"].as_array().unwrap() {
+                assert_eq!(o["pass"], true, "sample {}: {o}", s["sample"]);
+            }
+        }
+    } else {
+        // No default model in this build: pre-processing of the LM-O sample against its ground truth.
+        assert!(v["note"].as_str().unwrap().contains("no default model"));
+        let objects = v["objects"].as_array().unwrap();
+        assert_eq!(objects.len(), 8);
+        for o in objects {
+            assert!(o["raw_mask_cloud_to_gt_model_mm"].as_f64().unwrap() < 10.0, "{o}");
+        }
+    }
+}
