@@ -38,14 +38,16 @@ impl Intrinsics {
         Ok(k)
     }
 
-    /// Checks the invariants of [`Intrinsics::new`] (useful after deserialising).
+    /// Checks the invariants of [`Intrinsics::new`] (useful after deserialising). The pipeline
+    /// back-projects in f32 (the reference's precision), so the values must also be finite, and
+    /// the focal lengths positive, in f32.
     pub fn validate(&self) -> Result<()> {
         for (name, v) in [("fx", self.fx), ("fy", self.fy), ("cx", self.cx), ("cy", self.cy)] {
-            if !v.is_finite() {
-                return Err(Error::InvalidIntrinsics(format!("{name} is not finite ({v})")));
+            if !(v as f32).is_finite() {
+                return Err(Error::InvalidIntrinsics(format!("{name} is not finite in single precision ({v})")));
             }
         }
-        if self.fx <= 0.0 || self.fy <= 0.0 {
+        if self.fx as f32 <= 0.0 || self.fy as f32 <= 0.0 {
             return Err(Error::InvalidIntrinsics(format!(
                 "focal lengths must be positive (fx = {}, fy = {})",
                 self.fx, self.fy
@@ -203,7 +205,8 @@ mod tests {
 
     #[test]
     fn rejects_bad_intrinsics() {
-        for (fx, fy, cx, cy) in [(0.0, 1.0, 0.0, 0.0), (-1.0, 1.0, 0.0, 0.0), (f64::NAN, 1.0, 0.0, 0.0), (1.0, 1.0, f64::INFINITY, 0.0)] {
+        // Also values that f32 (the back-projection's precision) cannot hold.
+        for (fx, fy, cx, cy) in [(0.0, 1.0, 0.0, 0.0), (-1.0, 1.0, 0.0, 0.0), (f64::NAN, 1.0, 0.0, 0.0), (1.0, 1.0, f64::INFINITY, 0.0), (1e-300, 1.0, 0.0, 0.0), (1.0, 1.0, 0.0, 1e39)] {
             assert_eq!(Intrinsics::new(fx, fy, cx, cy).unwrap_err().code(), "INVALID_INTRINSICS");
         }
         assert!(Intrinsics::from_k(&[1.0; 8]).is_err());

@@ -87,6 +87,11 @@ impl DepthImage {
                 data.len()
             )));
         }
+        // A finite scale can still overflow f32 metres (65535 × 1e35); the largest value decides.
+        let max = data.iter().copied().max().unwrap_or(0);
+        if !(max as f32 * scale).is_finite() {
+            return Err(Error::InvalidDepth(format!("raw depth {max} × scale {scale} is not a finite distance in metres")));
+        }
         Ok(Self { width, height, data: data.iter().map(|&d| d as f32 * scale).collect() })
     }
 
@@ -250,6 +255,8 @@ mod tests {
         }
         assert_eq!(DepthImage::from_u16(4, 3, &[1; 12], 0.0).unwrap_err().code(), "INVALID_DEPTH");
         assert_eq!(DepthImage::from_u16(4, 3, &[1; 11], 0.001).unwrap_err().code(), "SIZE_MISMATCH");
+        // A finite scale whose product overflows f32.
+        assert_eq!(DepthImage::from_u16(4, 3, &[65535; 12], 1e35).unwrap_err().code(), "INVALID_DEPTH");
         assert_eq!(RgbImage::from_interleaved(0, 3, 3, &[]).unwrap_err().code(), "SIZE_MISMATCH");
         assert_eq!(RgbImage::from_interleaved(1, 1, 2, &[0, 0]).unwrap_err().code(), "INVALID_IMAGE");
         let rgba = RgbImage::from_interleaved(1, 1, 4, &[9, 8, 7, 6]).unwrap();
