@@ -18,12 +18,13 @@ function checkScale(scale: unknown, name: string): number {
 function toMetres(raw: Uint16Array | Float32Array, scale: number, width: number): Float32Array {
   const out = new Float32Array(raw.length);
   for (let i = 0; i < raw.length; i++) {
-    const m = (raw[i] as number) * scale;
+    // Checked after the store: a finite product can still overflow float32 (65535 × 1e35).
+    out[i] = (raw[i] as number) * scale;
+    const m = out[i] as number;
     // `!(m >= 0)` also catches NaN.
     if (!(m >= 0) || m === Infinity) {
-      fail('INVALID_DEPTH', `depth value ${String(raw[i])} at row ${Math.floor(i / width)}, column ${i % width} is not a distance; use 0 for "no reading"`);
+      fail('INVALID_DEPTH', `depth value ${String(raw[i])} × ${scale} at row ${Math.floor(i / width)}, column ${i % width} is not a distance in metres; use 0 for "no reading"`);
     }
-    out[i] = m;
   }
   return out;
 }

@@ -19,13 +19,16 @@ function numbers(v: unknown, n: number, what: string): number[] {
   return out;
 }
 
-/** Checks a pinhole camera: finite values, positive focal lengths. */
+/**
+ * Checks a pinhole camera: finite values, positive focal lengths, both also in float32 (the
+ * pipeline back-projects in single precision).
+ */
 export function checkPinhole(k: PinholeIntrinsics): PinholeIntrinsics {
   for (const name of ['fx', 'fy', 'cx', 'cy'] as const) {
     const v = k[name];
-    if (typeof v !== 'number' || !Number.isFinite(v)) fail('INVALID_INTRINSICS', `${name} is not a finite number (${String(v)})`);
+    if (typeof v !== 'number' || !Number.isFinite(Math.fround(v))) fail('INVALID_INTRINSICS', `${name} is not a finite number in single precision (${String(v)})`);
   }
-  if (k.fx <= 0 || k.fy <= 0) fail('INVALID_INTRINSICS', `focal lengths must be positive (fx = ${k.fx}, fy = ${k.fy})`);
+  if (Math.fround(k.fx) <= 0 || Math.fround(k.fy) <= 0) fail('INVALID_INTRINSICS', `focal lengths must be positive (fx = ${k.fx}, fy = ${k.fy})`);
   return { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy };
 }
 

@@ -218,7 +218,9 @@ impl WasmEstimator {
     /// Estimates poses. `rgb`: `width×height×channels` bytes (3 or 4 channels); `depth`: metres,
     /// `width×height` (0 = no reading); intrinsics in pixels; `options`: JSON of
     /// [`EstimateOptions`]; `masks`: `n` concatenated `width×height` masks for the object ids in
-    /// `mask_classes` (empty = run SegNet). Resolves to the result object.
+    /// `mask_classes` (empty = run SegNet). Resolves to the result object; rejects with `BUSY` while
+    /// another estimate of this estimator runs (a WebGPU read-back suspends it midway: the SDK
+    /// queues calls instead), with `DISPOSED` after [`Self::dispose`].
     #[allow(clippy::too_many_arguments)]
     pub fn estimate(
         &self,
@@ -245,11 +247,7 @@ impl WasmEstimator {
                 return Err(code_error("BUSY", "an estimate is already running on this estimator"));
             }
             // All validation before any work.
-            let options: EstimateOptions = if options.is_empty() {
-                EstimateOptions::default()
-            } else {
-                serde_json::from_str(&options).map_err(|e| code_error("INVALID_ARGUMENT", &format!("options: {e}")))?
-            };
+            let options = parse_options(&options)?;
             options.validate().map_err(|e| js_error(&e))?;
             let k = Intrinsics::new(fx, fy, cx, cy).map_err(|e| js_error(&e))?;
             let rgb = RgbImage::from_interleaved(width, height, channels, &rgb).map_err(|e| js_error(&e))?;
@@ -282,6 +280,24 @@ impl WasmEstimator {
     }
 }
 
+/// The options JSON: empty (the defaults) or an object whose keys are [`EstimateOptions`]' own
+/// (serde alone would also take a JSON array, and would ignore unknown keys).
+fn parse_options(text: &str) -> Result<EstimateOptions, JsValue> {
+    if text.is_empty() {
+        return Ok(EstimateOptions::default());
+    }
+    let invalid = |message: String| code_error("INVALID_ARGUMENT", &format!("options: {message}"));
+    let value: serde_json::Value = serde_json::from_str(text).map_err(|e| invalid(e.to_string()))?;
+    let known = serde_json::to_value(EstimateOptions::default()).map_err(|e| invalid(e.to_string()))?;
+    let (Some(given), Some(known)) = (value.as_object(), known.as_object()) else {
+        return Err(invalid("must be a JSON object".into()));
+    };
+    if let Some(key) = given.keys().find(|k| !known.contains_key(*k)) {
+        return Err(invalid(format!("unknown option `{key}`")));
+    }
+    serde_json::from_value(value).map_err(|e| invalid(e.to_string()))
+}
+
 async fn run(
     est: &Estimator,
     frame: &RgbdFrame,
@@ -297,11 +313,12 @@ async fn run(
         let seg = est.segmenter()?;
         return est.estimate_poses(frame, &seg, options).await;
     }
-    if masks.len() != mask_classes.len() * w * h {
+    // Checked: on wasm32 a hostile class count could wrap the product and pass the comparison.
+    let needed = mask_classes.len().checked_mul(w * h);
+    if needed != Some(masks.len()) {
         return Err(Error::SizeMismatch(format!(
-            "{} masks need {} bytes ({}×{} each), got {}",
+            "{} masks need {}×{} bytes each, got {} bytes",
             mask_classes.len(),
-            mask_classes.len() * w * h,
             w,
             h,
             masks.len()
