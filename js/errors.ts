@@ -18,8 +18,8 @@
  * - `INVALID_WEIGHTS`: model bytes that are not a MaskedFusion bundle, or are truncated or corrupted.
  * - `BACKEND`: the compute backend failed (e.g. WebGPU device lost).
  * - `BACKEND_UNAVAILABLE`: `backend: 'webgpu'` was asked for where WebGPU cannot start.
- * - `BUSY`: an estimate overlapped another on the same wasm estimator (the SDK queues calls, so
- *   user code does not see this).
+ * - `BUSY`: an estimate overlapped another on the same wasm estimator. The SDK queues each
+ *   estimator's calls, so no {@link MaskedFusion} call rejects with it; only the raw wasm API does.
  *
  * From the SDK:
  * - `DISPOSED`: the estimator was disposed.

@@ -57,6 +57,14 @@ async function startRuntime(worker: boolean, wasmUrl: string, onBytes: ByteProgr
  * const est = await MaskedFusion.create({ model: '/models/lm.mfb', backend: 'auto' });
  * const { objects } = await est.estimatePoses(imageData, { data: depthU16, width, height, scale: 0.001 }, { fx, fy, cx, cy });
  * ```
+ *
+ * **Concurrency.** An estimator runs its calls one at a time, in call order: a call made before
+ * the previous one resolved waits for it — it never rejects with `BUSY` — and resolves to exactly
+ * what it would give made alone. Bad input rejects at once, without waiting for queued calls.
+ * Estimators are independent of each other: several, on different backends (in-thread ones share
+ * the thread's wasm instance, so a CPU estimate may run while a WebGPU one waits for the GPU;
+ * worker ones have their own), may serve one page at the same time, and disposing one leaves the
+ * others and their queued calls alone.
  */
 export class MaskedFusion {
   /** The backend that actually runs (`'auto'` resolves to one of these). */
@@ -146,7 +154,8 @@ export class MaskedFusion {
    * before any work, so the caller may reuse its buffers as soon as this returns; bad input
    * rejects with a {@link MaskedFusionError} (`SIZE_MISMATCH`, `INVALID_DEPTH`,
    * `INVALID_INTRINSICS`, `INVALID_IMAGE`, `INVALID_MASK`, `INVALID_ARGUMENT`). Calls made
-   * while another runs wait for it: they run one at a time, in call order.
+   * while another runs wait for it: they run one at a time, in call order, each with the result
+   * it would have alone (never `BUSY`; see the class's notes on concurrency).
    */
   async estimatePoses(rgb: RgbInput, depth: DepthInput, intrinsics: IntrinsicsInput, options?: EstimateOptions): Promise<PoseResult> {
     if (this.disposed) throw disposedError();

@@ -1,6 +1,7 @@
 /**
  * Runs async tasks one after another, in call order. The wasm estimator refuses overlapping calls
- * (`BUSY`), so every estimator serialises its calls here.
+ * (`BUSY`: WebGPU read-backs suspend a call midway), so every estimator serialises its calls here;
+ * this queue is what makes an overlapping call equal to the same call made alone.
  */
 export class SerialQueue {
   #tail: Promise<unknown> = Promise.resolve();
