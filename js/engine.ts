@@ -5,6 +5,7 @@
 
 import { MaskedFusionError, toMaskedFusionError } from './errors.js';
 import type { FrameRequest } from './inputs.js';
+import { unlessPanicked } from './panic.js';
 import type { Glue } from './wasm.js';
 import type { Backend, BackendPreference, ObjectClass, PinholeIntrinsics, PoseResult } from './types.js';
 import type { WasmEstimator } from './wasm/maskedfusion.js';
@@ -60,16 +61,13 @@ export class LocalEngine implements Engine {
 
   /** Loads `model` (bundle bytes, or the build's embedded `'default'`) on `backend`. */
   static async create(wasm: Glue, model: Uint8Array | 'default', backend: BackendPreference): Promise<LocalEngine> {
-    let bytes = model;
-    if (bytes === 'default') {
-      bytes = wasm.defaultModel();
-      if (bytes.byteLength === 0) {
-        throw new MaskedFusionError('NO_DEFAULT_MODEL', "this build ships no default model: pass model as a URL or bytes (e.g. a bundle from 'maskedfusion init-bundle' or training)");
-      }
+    const bytes = model === 'default' ? wasm.defaultModel() : model;
+    if (model === 'default' && bytes.byteLength === 0) {
+      throw new MaskedFusionError('NO_DEFAULT_MODEL', "this build ships no default model: pass model as a URL or bytes (e.g. a bundle from 'maskedfusion init-bundle' or training)");
     }
     let estimator: WasmEstimator;
     try {
-      estimator = await wasm.WasmEstimator.create(bytes, backend);
+      estimator = await unlessPanicked(() => wasm.WasmEstimator.create(bytes, backend));
     } catch (e) {
       throw toMaskedFusionError(e);
     }
@@ -92,11 +90,11 @@ export class LocalEngine implements Engine {
     if (!est) throw new MaskedFusionError('DISPOSED', 'this estimator was disposed');
     const k = req.intrinsics;
     try {
-      return (await est.estimate(
+      return (await unlessPanicked(() => est.estimate(
         req.rgb, req.width, req.height, req.channels, req.depth,
         k.fx, k.fy, k.cx, k.cy,
         JSON.stringify(req.options), req.masks, req.maskClasses,
-      )) as PoseResult;
+      ))) as PoseResult;
     } catch (e) {
       throw toMaskedFusionError(e);
     }

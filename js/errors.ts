@@ -26,7 +26,9 @@
  * - `NO_DEFAULT_MODEL`: `model: 'default'` with a build that ships no model.
  * - `NETWORK`: a model or wasm download failed.
  * - `WORKER`: the Web Worker could not start or died.
- * - `INTERNAL`: a bug (a Rust panic, an unexpected exception); the console has details.
+ * - `INTERNAL`: a bug (a Rust panic, an unexpected exception); the console has details. After a
+ *   Rust panic the thread's wasm module is unusable: the calls in flight and every later call of
+ *   its estimators reject with `INTERNAL` (never hang); a worker confines this to its estimator.
  */
 export type MaskedFusionErrorCode =
   | 'INVALID_INTRINSICS'

@@ -35,11 +35,22 @@ fn code_error(code: &str, message: &str) -> JsValue {
     err.into()
 }
 
-/// Logs Rust panics to the console instead of leaving a bare `unreachable` trap.
+/// The global function the SDK installs to hear of panics (`js/panic.ts`).
+const PANIC_LISTENER: &str = "__maskedfusionPanic";
+
+/// Logs Rust panics to the console instead of leaving a bare `unreachable` trap, and tells the
+/// SDK's [`PANIC_LISTENER`]: a panic inside an async estimate traps in a microtask, and that
+/// call's promise would otherwise never settle.
 #[wasm_bindgen(start)]
 pub fn start() {
     std::panic::set_hook(Box::new(|info| {
-        web_sys::console::error_1(&format!("maskedfusion: internal error (panic): {info}").into());
+        let message = format!("maskedfusion: internal error (panic): {info}");
+        web_sys::console::error_1(&message.as_str().into());
+        let global = js_sys::global();
+        let listener = js_sys::Reflect::get(&global, &PANIC_LISTENER.into()).and_then(|f| f.dyn_into::<js_sys::Function>());
+        if let Ok(listener) = listener {
+            let _ = listener.call1(&global, &message.into());
+        }
     }));
 }
 

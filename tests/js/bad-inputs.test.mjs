@@ -9,6 +9,7 @@
 // exactly as before. All cases run in one page.evaluate; wasm memory growth is bounded.
 import assert from 'node:assert/strict';
 import { after, before, test } from 'node:test';
+import { assertError } from './checks.mjs';
 import { openHarness } from './harness.mjs';
 
 /** The whole suite, run in the page (`MF` is the SDK, `T` the test page's helpers). */
@@ -526,4 +527,20 @@ test('at least 200 cases, each named once; bounded wasm memory; no Rust panic', 
   assert.ok(run.memoryAtEnd - run.memoryAtStart < 512 * 2 ** 20, `wasm memory grew from ${run.memoryAtStart >> 20} to ${run.memoryAtEnd >> 20} MiB`);
   const panics = h.console.filter((l) => /panic|unreachable/i.test(l));
   assert.deepEqual(panics, [], 'no Rust panic reached the console');
+});
+
+// Runs last: it leaves this page's wasm module marked as broken.
+test('a Rust panic rejects the calls in flight and every later one with INTERNAL instead of hanging (simulated at the panic hook’s listener)', async () => {
+  const r = await h.run(async () => {
+    const est = await MF.MaskedFusion.create({ model: T.MODEL_URL, backend: 'cpu' });
+    const c = await T.canonical([1]);
+    const call = () => T.errorOf(est.estimatePoses(c.rgb, c.depth, c.intrinsics, { masks: c.masks, refineIterations: 0 }));
+    const inFlight = call();
+    // What src/web/mod.rs's panic hook calls before the module traps (checked by hand with a real panic).
+    globalThis.__maskedfusionPanic('maskedfusion: internal error (panic): simulated');
+    return { inFlight: await inFlight, later: await call() };
+  });
+  assertError(r.inFlight, 'INTERNAL', 'the call in flight');
+  assertError(r.later, 'INTERNAL', 'a later call');
+  assert.match(r.later.message, /simulated/);
 });
