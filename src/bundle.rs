@@ -27,13 +27,9 @@ pub const REFINER: &str = "refiner";
 const MESH_PREFIX: &str = "mesh/";
 /// Largest header accepted (the JSON is a few kB).
 const MAX_HEADER: usize = 16 << 20;
-/// Largest point count per object cloud (the released models use 500 and 1000).
-const MAX_POINTS: usize = 10_000;
-/// Limits on the values that size activations rather than weights (the weight sections bound
-/// every width), by field name wherever it occurs in the config: point counts, pyramid pooling
-/// sizes (the reference's largest is 6), the sides of the PoseNet CNN's input. A hostile value
-/// would otherwise load and only show as a huge allocation at the first estimate.
-const ACTIVATION_LIMITS: [(&str, u64); 3] = [("num_points", MAX_POINTS as u64), ("pyramid_sizes", 64), ("input_size", 1024)];
+// Largest point count per object cloud (the released models use 500 and 1000); the network
+// configs are bounded by `NetConfig::validate`.
+use crate::nn::config::MAX_POINTS;
 
 /// One object class the bundle's networks know.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -127,7 +123,6 @@ impl Bundle {
             Error::InvalidArgument(m) => bad(format!("bundle config is not valid: {m}")),
             other => other,
         })?;
-        check_activation_limits(&header.config)?;
         if header.num_points == 0 || header.num_points > MAX_POINTS {
             return Err(bad(format!("bundle declares {} points per cloud (1..={MAX_POINTS})", header.num_points)));
         }
@@ -174,23 +169,6 @@ impl Bundle {
     }
 }
 
-/// Checks [`ACTIVATION_LIMITS`] on the serialised config.
-fn check_activation_limits(config: &NetConfig) -> Result<()> {
-    fn walk(v: &serde_json::Value, key: &str) -> Result<()> {
-        let limit = ACTIVATION_LIMITS.iter().find(|(k, _)| *k == key).map(|(_, l)| *l);
-        match v {
-            serde_json::Value::Object(map) => map.iter().try_for_each(|(k, v)| walk(v, k)),
-            serde_json::Value::Array(items) => items.iter().try_for_each(|v| walk(v, key)),
-            serde_json::Value::Number(n) => match (limit, n.as_u64()) {
-                (Some(limit), Some(x)) if x > limit => Err(bad(format!("bundle config: `{key}` {x} exceeds {limit}"))),
-                _ => Ok(()),
-            },
-            _ => Ok(()),
-        }
-    }
-    let value = serde_json::to_value(config).map_err(|e| bad(format!("bundle config: {e}")))?;
-    walk(&value, "")
-}
 
 /// Assembles a bundle (training and `convert` write these).
 #[derive(Debug, Clone)]
@@ -365,7 +343,7 @@ mod tests {
         zero.posenet.geometry[0] = 0;
         let mut pyramid = NetConfig::lite();
         pyramid.posenet.cnn.pyramid_sizes = vec![1, 2, 3, 100_000];
-        for (bytes, what) in [(build(zero, 256), "config is not valid"), (build(pyramid, 256), "pyramid_sizes"), (build(NetConfig::lite(), 10_000_000), "points")] {
+        for (bytes, what) in [(build(zero, 256), "config is not valid"), (build(pyramid, 256), "pyramid sizes must be at most 64"), (build(NetConfig::lite(), 10_000_000), "points")] {
             let e = Bundle::from_bytes(&bytes).unwrap_err();
             assert_eq!(e.code(), "INVALID_WEIGHTS", "{what}: {e}");
             assert!(e.to_string().contains(what), "{what}: {e}");

@@ -213,6 +213,12 @@ impl Estimator {
     /// Estimates the poses of every object `segmenter` finds in `frame`.
     pub async fn estimate_poses<S: Segmenter>(&self, frame: &RgbdFrame, segmenter: &S, options: &EstimateOptions) -> Result<FrameResult> {
         options.validate()?;
+        if let Some(unknown) = options.classes.iter().flatten().find(|id| !self.classes.iter().any(|c| c.obj_id == **id)) {
+            return Err(Error::InvalidArgument(format!(
+                "options.classes names object id {unknown}, which this model does not know (it knows {:?})",
+                self.classes.iter().map(|c| c.obj_id).collect::<Vec<_>>()
+            )));
+        }
         let start = now_ms();
         let masks = segmenter.segment(frame).await?;
         let segmentation_ms = now_ms() - start;

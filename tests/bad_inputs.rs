@@ -732,9 +732,13 @@ fn option_cases() -> Vec<Case> {
     out.push(case("options", "refine_iterations 33 with SegNet", code("INVALID_ARGUMENT"), |f| {
         f.est.estimate_poses_blocking(&f.frame, &f.est.segmenter()?, &EstimateOptions { refine_iterations: 33, ..good_options() }).map(|r| r.objects)
     }));
-    // The native API filters by class id and poses what matches (the SDK rejects unknown ids
-    // before calling it).
-    for (name, classes, want) in [("an unknown id", vec![2u32], 0usize), ("no id", vec![], 0), ("u32::MAX", vec![u32::MAX], 0), ("the ape twice", vec![1, 1], 1)] {
+    // Unknown class ids are an error (as in the SDK); known ones filter.
+    for (name, classes) in [("an unknown id", vec![2u32]), ("u32::MAX", vec![u32::MAX]), ("the ape and an unknown id", vec![1, 4])] {
+        out.push(case("options", format!("classes: {name}"), code("INVALID_ARGUMENT"), move |f| {
+            f.estimate(vec![f.ape.clone()], &EstimateOptions { classes: Some(classes.clone()), ..good_options() })
+        }));
+    }
+    for (name, classes, want) in [("no id", vec![], 0usize), ("the ape twice", vec![1, 1], 1), ("another class", vec![5], 0)] {
         out.push(case("options", format!("classes: {name}"), Want::Objects(want), move |f| {
             f.estimate(vec![f.ape.clone()], &EstimateOptions { classes: Some(classes.clone()), ..good_options() })
         }));

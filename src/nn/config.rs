@@ -7,6 +7,12 @@
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 
+/// Bounds that keep a config (e.g. read from a hostile model file) from asking for unbounded
+/// activations at the first forward pass.
+pub const MAX_POINTS: usize = 10_000;
+pub const MAX_PYRAMID_SIZE: usize = 64;
+pub const MAX_INPUT_SIDE: usize = 1024;
+
 /// Widths of the PSPNet colour CNN (dilated ResNet-18 backbone, pyramid pooling, three ×2
 /// upsampling blocks, 1×1 projection to the embedding).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -142,6 +148,9 @@ impl CnnConfig {
         {
             return Err(Error::InvalidArgument(format!("CNN config has a zero width or pyramid size: {self:?}")));
         }
+        if self.pyramid_sizes.iter().any(|&p| p > MAX_PYRAMID_SIZE) {
+            return Err(Error::InvalidArgument(format!("CNN pyramid sizes must be at most {MAX_PYRAMID_SIZE}: {:?}", self.pyramid_sizes)));
+        }
         Ok(())
     }
 }
@@ -189,10 +198,13 @@ impl PoseNetConfig {
         {
             return Err(Error::InvalidArgument(format!("PoseNet config has a zero width: {self:?}")));
         }
+        if self.num_points > MAX_POINTS {
+            return Err(Error::InvalidArgument(format!("PoseNet num_points {} exceeds {MAX_POINTS}", self.num_points)));
+        }
         if let Some([h, w]) = self.input_size {
-            if h == 0 || w == 0 || h % 8 != 0 || w % 8 != 0 {
+            if h == 0 || w == 0 || h % 8 != 0 || w % 8 != 0 || h > MAX_INPUT_SIDE || w > MAX_INPUT_SIDE {
                 return Err(Error::InvalidArgument(format!(
-                    "PoseNet input_size must be positive multiples of 8, got {h}×{w}"
+                    "PoseNet input_size must be positive multiples of 8 up to {MAX_INPUT_SIDE}, got {h}×{w}"
                 )));
             }
         }
@@ -213,6 +225,9 @@ impl RefinerConfig {
             .any(|&w| w == 0)
         {
             return Err(Error::InvalidArgument(format!("refiner config has a zero width: {self:?}")));
+        }
+        if self.num_points > MAX_POINTS {
+            return Err(Error::InvalidArgument(format!("refiner num_points {} exceeds {MAX_POINTS}", self.num_points)));
         }
         Ok(())
     }
