@@ -31,7 +31,13 @@ async function listedObjects(page) {
   return page.$$eval('#objects .object-item .object-label', (els) => els.map((e) => e.firstChild.textContent));
 }
 
-async function loadSample(page) {
+const SAMPLE_DIRS = JSON.parse(readFileSync(join(SAMPLE, '../index.json'), 'utf8')).map((s) => s.dir);
+
+/** Picks a bundled sample (the list comes from samples/index.json) and loads it. */
+async function loadSample(page, dir = 'lmo-000003') {
+  await page.waitForFunction((n) => document.querySelectorAll('#sample-select option').length === n, SAMPLE_DIRS.length);
+  assert.deepEqual(await page.$$eval('#sample-select option', (os) => os.map((o) => o.value)), SAMPLE_DIRS);
+  await page.selectOption('#sample-select', dir);
   await page.click('#sample-btn');
   await page.waitForFunction(() => window.mfDemo.state.rgb && window.mfDemo.state.busy.size === 0, null, { timeout: 600_000, polling: 100 });
   await idle(page);

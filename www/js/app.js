@@ -10,8 +10,13 @@ import { DemoError, imageIdFromName, parseGtPoses } from './parse.js';
 import { classify, loadDepth, loadIntrinsics, loadLabels, loadRgb, SLOT_ORDER } from './inputs.js';
 import { fetchBundleInfo, readBundle } from './bundle.js';
 
-const SAMPLE = '/samples/lmo-000003/';
-const SAMPLE_FILES = { rgb: 'rgb.png', depth: 'depth.png', masks: 'label.png', intrinsics: 'camera.json' };
+// The bundled samples (`/samples/index.json`: [{dir, name, masks}]); `masks: true` loads the
+// sample's annotated label image as caller-supplied masks (the pose stage alone), otherwise the
+// model's SegNet segments the frame.
+const SAMPLES_INDEX = '/samples/index.json';
+const SAMPLE_FILES = { rgb: 'rgb.png', depth: 'depth.png', intrinsics: 'camera.json' };
+let samples = [{ dir: 'lmo-000003', name: 'LM-O frame 3', masks: true }];
+const sampleUrl = () => `/samples/${(samples.find((s) => s.dir === $('sample-select').value) ?? samples[0]).dir}/`;
 const NEAR = 0.01;
 const FAR = 10;
 
@@ -370,7 +375,7 @@ async function loadGtPoses() {
   const p = params.get('poses');
   state.gtUrl = null;
   if (!p || !state.rgb) return;
-  const url = p === 'gt' ? (state.rgb.name === 'rgb.png' && state.sample ? `${SAMPLE}scene_gt.json` : null) : p;
+  const url = p === 'gt' ? (state.rgb.name === 'rgb.png' && state.sample ? `${state.sample}scene_gt.json` : null) : p;
   if (!url) return;
   try {
     const r = await fetch(url);
@@ -383,17 +388,42 @@ async function loadGtPoses() {
   }
 }
 
+function clearMasks() {
+  state.labels = null;
+  $('masks-clear').hidden = true;
+  setSlot('masks', "none: the model's SegNet segments the frame");
+  drawMasks();
+}
+
+async function loadSampleIndex() {
+  try {
+    const r = await fetch(SAMPLES_INDEX);
+    if (r.ok) {
+      const list = await r.json();
+      if (Array.isArray(list) && list.length) samples = list;
+    }
+  } catch {
+    // Keep the built-in entry.
+  }
+  const select = $('sample-select');
+  select.replaceChildren(...samples.map((s) => Object.assign(document.createElement('option'), { value: s.dir, textContent: s.name })));
+}
+
 async function trySample() {
   setBusy('sample', true);
   try {
+    const base = sampleUrl();
+    const entry = samples.find((s) => `/samples/${s.dir}/` === base);
+    const wanted = { ...SAMPLE_FILES, ...(entry?.masks ? { masks: 'label.png' } : {}) };
     const files = await Promise.all(
-      Object.entries(SAMPLE_FILES).map(async ([slot, name]) => {
-        const r = await fetch(SAMPLE + name);
-        if (!r.ok) throw new DemoError('NETWORK', `${SAMPLE}${name}: HTTP ${r.status}`);
+      Object.entries(wanted).map(async ([slot, name]) => {
+        const r = await fetch(base + name);
+        if (!r.ok) throw new DemoError('NETWORK', `${base}${name}: HTTP ${r.status}`);
         return { slot, file: new File([await r.blob()], name, { type: r.headers.get('Content-Type') ?? '' }) };
       }),
     );
-    state.sample = true;
+    if (!entry?.masks && state.labels) clearMasks();
+    state.sample = base;
     for (const slot of SLOT_ORDER) {
       const item = files.find((f) => f.slot === slot);
       if (item) await assign(item.slot, item.file);
@@ -680,10 +710,7 @@ function wireInputs() {
     if (file) loadModelFile(file).catch((err) => showError(err, 'model'));
   });
   $('masks-clear').addEventListener('click', () => {
-    state.labels = null;
-    $('masks-clear').hidden = true;
-    setSlot('masks', "none: the model's SegNet segments the frame");
-    drawMasks();
+    clearMasks();
     checkSizes();
     scheduleEstimate(false);
   });
@@ -695,6 +722,7 @@ function wireInputs() {
     });
   }
   $('sample-btn').addEventListener('click', () => void trySample());
+  void loadSampleIndex();
   $('estimate-btn').addEventListener('click', () => {
     if (state.poseSource === 'ground truth') state.poseSource = null;
     scheduleEstimate(true);
