@@ -94,45 +94,10 @@ fn models_info_is_in_metres() {
 #[test]
 fn linemod_layout_reads_back() {
     let lmo = data_common::lmo_dev();
-    let scene = BopScene::open(&lmo).unwrap();
-    let bop = scene.sample(3).unwrap();
-    let root = data_common::scratch("linemod_layout");
-    let seq = root.join("data/08");
-    for sub in ["rgb", "depth", "mask"] {
-        std::fs::create_dir_all(seq.join(sub)).unwrap();
-    }
-    std::fs::create_dir_all(root.join("models")).unwrap();
-    std::fs::copy(lmo.join("rgb/000003.png"), seq.join("rgb/0003.png")).unwrap();
-    std::fs::copy(lmo.join("depth/000003.png"), seq.join("depth/0003.png")).unwrap();
+    let bop = BopScene::open(&lmo).unwrap().sample(3).unwrap();
     let driller = bop.objects.iter().find(|o| o.obj_id == 8).unwrap();
-    let rgb_mask: Vec<u8> = driller.mask.data().iter().flat_map(|&m| [m, m, m]).collect();
-    image::RgbImage::from_raw(640, 480, rgb_mask).unwrap().save(seq.join("mask/0003.png")).unwrap();
-    // gt.yml as the release writes it: the frame's objects, poses in mm.
-    let mut yml = String::from("3:\n");
-    for o in &bop.objects {
-        let r: Vec<String> = o.pose.rotation.iter().flatten().map(|v| format!("{v:.8}")).collect();
-        let t: Vec<String> = o.pose.translation.iter().map(|v| format!("{:.8}", v * 1000.0)).collect();
-        let bb = BopBox::to_array(o.bbox_visib.or(o.bbox_obj));
-        yml += &format!(
-            "- cam_R_m2c: [{}]\n  cam_t_m2c: [{}]\n  obj_bb: [{}, {}, {}, {}]\n  obj_id: {}\n",
-            r.join(", "),
-            t.join(", "),
-            bb[0],
-            bb[1],
-            bb[2],
-            bb[3],
-            o.obj_id
-        );
-    }
-    std::fs::write(seq.join("gt.yml"), yml).unwrap();
-    std::fs::write(seq.join("train.txt"), "0003\n").unwrap();
-    std::fs::write(seq.join("test.txt"), "").unwrap();
-    std::fs::copy(data_common::lm_models().join("obj_000008.ply"), root.join("models/obj_08.ply")).unwrap();
-    std::fs::write(
-        root.join("models/models_info.yml"),
-        "8: {diameter: 261.47178102, min_x: -114.738, min_y: -37.7357, min_z: -104.001, size_x: 229.476, size_y: 75.4714, size_z: 208.002}\n",
-    )
-    .unwrap();
+    let root = data_common::scratch("linemod_layout");
+    data_common::write_linemod_layout(&root, "train");
 
     let lm = Linemod::open(&root).unwrap();
     assert_eq!(lm.objects().unwrap(), vec![8]);

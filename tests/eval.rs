@@ -12,10 +12,46 @@ use maskedfusion::{cli, weights};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
+mod data_common;
+
 fn shared() -> PathBuf {
     let dir = std::env::var("MF_SHARED").map(PathBuf::from).unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared"));
     assert!(dir.join("data/lmo-dev").is_dir(), "shared data not found at {} (set MF_SHARED)", dir.display());
     dir
+}
+
+fn lite_estimator() -> Estimator {
+    let objects = shared().join("objects/lm");
+    let classes = cli::bop_classes(&objects).unwrap();
+    let mut config = NetConfig::lite();
+    config.posenet.num_objects = classes.len();
+    config.refiner.num_objects = classes.len();
+    let d = Device::flex();
+    let bytes = BundleBuilder::new(config.clone(), classes, config.posenet.num_points, "test")
+        .section(POSENET, &weights::save_bytes(&PoseNet::new(&config.posenet, &d).unwrap()).unwrap())
+        .unwrap()
+        .to_bytes()
+        .unwrap();
+    Estimator::from_bundle(&Bundle::from_bytes(&bytes).unwrap(), d).unwrap()
+}
+
+/// The DenseFusion LineMOD layout (one lmo-dev frame written in it): detected, only the test
+/// split's listed frame of the sequence's own object evaluated, with the layout's `models/`.
+#[test]
+fn evaluates_the_linemod_layout_test_split() {
+    let root = data_common::scratch("eval_linemod");
+    data_common::write_linemod_layout(&root, "test");
+    let dataset = Dataset::open(&root, None).unwrap();
+    assert!(matches!(dataset, Dataset::Linemod(_)));
+    let report = evaluate(&lite_estimator(), &dataset, "linemod", &EvalOptions { masks: MaskSource::Gt, ..Default::default() }).unwrap();
+    assert_eq!(report.frames, 1);
+    assert_eq!(report.objects.len(), 1, "the sequence's own object only: {:?}", report.objects);
+    assert_eq!((report.objects[0].obj_id, report.objects[0].count, report.objects[0].missed), (Some(8), 1, 0));
+    // The train split lists no frame: nothing to evaluate is a clear error.
+    let empty = data_common::scratch("eval_linemod_train");
+    data_common::write_linemod_layout(&empty, "train");
+    let err = evaluate(&lite_estimator(), &Dataset::open(&empty, None).unwrap(), "linemod", &EvalOptions::default()).unwrap_err();
+    assert!(err.to_string().contains("no frame"), "{err}");
 }
 
 #[test]
