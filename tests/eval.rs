@@ -30,6 +30,8 @@ fn lite_estimator() -> Estimator {
     let bytes = BundleBuilder::new(config.clone(), classes, config.posenet.num_points, "test")
         .section(POSENET, &weights::save_bytes(&PoseNet::new(&config.posenet, &d).unwrap()).unwrap())
         .unwrap()
+        .section(REFINER, &weights::save_bytes(&PoseRefineNet::new(&config.refiner, &d).unwrap()).unwrap())
+        .unwrap()
         .to_bytes()
         .unwrap();
     Estimator::from_bundle(&Bundle::from_bytes(&bytes).unwrap(), d).unwrap()
@@ -57,19 +59,7 @@ fn evaluates_the_linemod_layout_test_split() {
 #[test]
 fn evaluates_every_visible_instance_of_lmo_dev() {
     let objects = shared().join("objects/lm");
-    let classes = cli::bop_classes(&objects).unwrap();
-    let mut config = NetConfig::lite();
-    config.posenet.num_objects = classes.len();
-    config.refiner.num_objects = classes.len();
-    let d = Device::flex();
-    let bytes = BundleBuilder::new(config.clone(), classes.clone(), config.posenet.num_points, "test")
-        .section(POSENET, &weights::save_bytes(&PoseNet::new(&config.posenet, &d).unwrap()).unwrap())
-        .unwrap()
-        .section(REFINER, &weights::save_bytes(&PoseRefineNet::new(&config.refiner, &d).unwrap()).unwrap())
-        .unwrap()
-        .to_bytes()
-        .unwrap();
-    let est = Estimator::from_bundle(&Bundle::from_bytes(&bytes).unwrap(), d).unwrap();
+    let est = lite_estimator();
     let lmo = shared().join("data/lmo-dev");
     let dataset = Dataset::open(&lmo, Some(&objects)).unwrap();
     assert!(matches!(dataset, Dataset::Bop { .. }));
