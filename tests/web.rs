@@ -17,15 +17,18 @@ macro_rules! fixture {
 
 #[wasm_bindgen_test]
 fn mask_ops_match_reference() {
+    maskedfusion::web::init_runtime();
     checks::check_mask_ops(fixture!("mask_ops.safetensors"));
 }
 
 #[wasm_bindgen_test]
 fn backprojection_matches_reference() {
+    maskedfusion::web::init_runtime();
     checks::check_backproject(fixture!("backproject.safetensors"));
 }
 
 #[wasm_bindgen_test]
 fn metrics_match_reference() {
+    maskedfusion::web::init_runtime();
     checks::check_metrics(fixture!("metrics.safetensors"));
 }

@@ -35,6 +35,25 @@ fn code_error(code: &str, message: &str) -> JsValue {
     err.into()
 }
 
+/// Runs the module's static constructors (the `inventory`/`linkme` registrations that burn's
+/// WebGPU backend relies on) exactly once; idempotent, cheap after the first call.
+///
+/// Why explicitly: when a wasm module's code never calls `__wasm_call_ctors` itself, wasm-ld
+/// wraps *every export* in a call to it, so each call from JS re-ran all constructors (about
+/// 20 ms per call here, and registries grew on every call). Referencing the symbol here turns that
+/// off for the whole module; [`start`] (run by the wasm-bindgen glue on instantiation) calls it.
+/// Code that enters the module without `start` — `wasm-bindgen-test` binaries — must call this
+/// first.
+pub fn init_runtime() {
+    unsafe extern "C" {
+        fn __wasm_call_ctors();
+    }
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    // SAFETY: the linker-synthesised constructor runner takes no arguments; the `Once` makes it
+    // run a single time, before anything that reads what it registers.
+    ONCE.call_once(|| unsafe { __wasm_call_ctors() });
+}
+
 /// The global function the SDK installs to hear of panics (`js/panic.ts`).
 const PANIC_LISTENER: &str = "__maskedfusionPanic";
 
@@ -43,6 +62,7 @@ const PANIC_LISTENER: &str = "__maskedfusionPanic";
 /// call's promise would otherwise never settle.
 #[wasm_bindgen(start)]
 pub fn start() {
+    init_runtime();
     std::panic::set_hook(Box::new(|info| {
         let message = format!("maskedfusion: internal error (panic): {info}");
         web_sys::console::error_1(&message.as_str().into());
@@ -52,6 +72,71 @@ pub fn start() {
             let _ = listener.call1(&global, &message.into());
         }
     }));
+}
+
+/// The global allocator of the wasm build: the system allocator (dlmalloc), counting the bytes it
+/// hands out so that [`memory_usage`] can tell a leak from allocator slack. One relaxed atomic
+/// add per allocation (plain arithmetic in single-threaded wasm).
+mod heap {
+    use std::alloc::{GlobalAlloc, Layout, System};
+    use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
+
+    pub static IN_USE: AtomicUsize = AtomicUsize::new(0);
+    pub static PEAK: AtomicUsize = AtomicUsize::new(0);
+
+    pub struct Counting;
+
+    fn grew(bytes: usize) {
+        let now = IN_USE.fetch_add(bytes, Relaxed) + bytes;
+        PEAK.fetch_max(now, Relaxed);
+    }
+
+    // SAFETY: every call forwards to `System` unchanged; only the counters are added.
+    unsafe impl GlobalAlloc for Counting {
+        unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+            let p = unsafe { System.alloc(layout) };
+            if !p.is_null() {
+                grew(layout.size());
+            }
+            p
+        }
+        unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+            let p = unsafe { System.alloc_zeroed(layout) };
+            if !p.is_null() {
+                grew(layout.size());
+            }
+            p
+        }
+        unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+            unsafe { System.dealloc(ptr, layout) };
+            IN_USE.fetch_sub(layout.size(), Relaxed);
+        }
+        unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+            let p = unsafe { System.realloc(ptr, layout, new_size) };
+            if !p.is_null() {
+                IN_USE.fetch_sub(layout.size(), Relaxed);
+                grew(new_size);
+            }
+            p
+        }
+    }
+
+    #[global_allocator]
+    static ALLOCATOR: Counting = Counting;
+}
+
+/// Memory of this wasm instance (the page's, or one worker's): `wasmMemoryBytes` (the linear
+/// memory; it only ever grows, as wasm memories do), `heapBytesInUse` (bytes allocated and not
+/// yet freed by Rust code: what a leak would raise) and `heapPeakBytes`.
+#[wasm_bindgen(js_name = memoryUsage)]
+pub fn memory_usage() -> JsValue {
+    use std::sync::atomic::Ordering::Relaxed;
+    let usage = js_sys::Object::new();
+    let pages = core::arch::wasm32::memory_size(0) as f64;
+    let _ = js_sys::Reflect::set(&usage, &"wasmMemoryBytes".into(), &(pages * 65536.0).into());
+    let _ = js_sys::Reflect::set(&usage, &"heapBytesInUse".into(), &(heap::IN_USE.load(Relaxed) as f64).into());
+    let _ = js_sys::Reflect::set(&usage, &"heapPeakBytes".into(), &(heap::PEAK.load(Relaxed) as f64).into());
+    usage.into()
 }
 
 /// The bytes of the embedded default model, or an empty array when this build has none.

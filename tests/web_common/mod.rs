@@ -88,6 +88,8 @@ impl Backend {
     /// The device; WebGPU is initialised once per page (burn refuses a second initialisation).
     #[allow(deprecated)] // Device::ndarray: deprecated upstream, still the product's named CPU fallback.
     pub async fn device(self) -> Device {
+        // Test binaries never run the library's `start`; see `maskedfusion::web::init_runtime`.
+        maskedfusion::web::init_runtime();
         match self {
             Backend::Flex => Device::flex(),
             Backend::Ndarray => Device::ndarray(),
