@@ -7,7 +7,7 @@ import { MaskedFusionError, toMaskedFusionError } from './errors.js';
 import type { FrameRequest } from './inputs.js';
 import { unlessPanicked } from './panic.js';
 import type { Glue } from './wasm.js';
-import type { Backend, BackendPreference, ObjectClass, PinholeIntrinsics, PoseResult } from './types.js';
+import type { Backend, BackendPreference, MemoryUsage, ObjectClass, PinholeIntrinsics, PoseResult } from './types.js';
 import type { WasmEstimator } from './wasm/maskedfusion.js';
 
 /** What an engine reports once its model is loaded. */
@@ -23,8 +23,20 @@ export interface Engine {
   readonly info: EngineInfo;
   estimate(req: FrameRequest): Promise<PoseResult>;
   projection(k: PinholeIntrinsics, width: number, height: number, near: number, far: number): Promise<Float32Array>;
+  /** Memory of the wasm instance that runs this engine. */
+  memoryUsage(): Promise<MemoryUsage>;
   /** Frees the model (and ends the worker). */
   dispose(): Promise<void>;
+}
+
+/** The wasm `memoryUsage()` of this thread's instance. */
+export function readMemoryUsage(wasm: Glue): MemoryUsage {
+  const raw = wasm.memoryUsage() as Record<string, unknown>;
+  return {
+    wasmMemoryBytes: Number(raw['wasmMemoryBytes']),
+    heapBytesInUse: Number(raw['heapBytesInUse']),
+    heapPeakBytes: Number(raw['heapPeakBytes']),
+  };
 }
 
 /** The column-major GL projection of `k` (the wasm `projectionFromIntrinsics`). */
@@ -102,6 +114,10 @@ export class LocalEngine implements Engine {
 
   async projection(k: PinholeIntrinsics, width: number, height: number, near: number, far: number): Promise<Float32Array> {
     return glProjection(this.#wasm, k, width, height, near, far);
+  }
+
+  async memoryUsage(): Promise<MemoryUsage> {
+    return readMemoryUsage(this.#wasm);
   }
 
   async dispose(): Promise<void> {

@@ -1,6 +1,6 @@
 /** {@link MaskedFusion}: one loaded model on one backend, serving many frames. */
 
-import { LocalEngine, type Engine } from './engine.js';
+import { LocalEngine, readMemoryUsage, type Engine } from './engine.js';
 import { MaskedFusionError, toMaskedFusionError } from './errors.js';
 import type { ByteProgress } from './fetch.js';
 import { bindFrame, readFrame, type FrameRequest, type ModelInfo, type PreparedFrame } from './inputs.js';
@@ -16,6 +16,7 @@ import type {
   IntrinsicsInput,
   LoadPhase,
   LoadProgress,
+  MemoryUsage,
   ObjectClass,
   PinholeIntrinsics,
   PoseResult,
@@ -198,6 +199,26 @@ export class MaskedFusion {
       throw toMaskedFusionError(e);
     }
     return this.#engine.projection(k, width, height, near, far);
+  }
+
+  /**
+   * Memory of the wasm instance this estimator runs in: its worker's, or the page's (shared with
+   * the page's other in-page estimators). Rejects with `DISPOSED` after {@link dispose}.
+   */
+  async memoryUsage(): Promise<MemoryUsage> {
+    if (this.disposed) throw disposedError();
+    return this.#engine.memoryUsage();
+  }
+
+  /**
+   * Memory of this thread's wasm instance (the one in-page estimators share), or `undefined`
+   * before any in-page estimator loaded it. Use it to check that {@link dispose} gave back what
+   * an estimator held.
+   */
+  static async memoryUsage(): Promise<MemoryUsage | undefined> {
+    const { loadedWasm } = await import('./wasm.js');
+    const wasm = loadedWasm();
+    return wasm ? readMemoryUsage(wasm) : undefined;
   }
 
   /**

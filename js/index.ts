@@ -37,6 +37,7 @@ export type {
   LoadProgress,
   MasksInput,
   MatrixIntrinsics,
+  MemoryUsage,
   ModelSource,
   ObjectClass,
   ObjectMaskInput,

@@ -3,7 +3,7 @@
 import type { EngineInfo } from './engine.js';
 import type { SerializedError } from './errors.js';
 import type { FrameRequest } from './inputs.js';
-import type { BackendPreference, PinholeIntrinsics } from './types.js';
+import type { BackendPreference, MemoryUsage, PinholeIntrinsics } from './types.js';
 
 /** Page → worker. */
 export type WorkerRequest =
@@ -11,6 +11,7 @@ export type WorkerRequest =
   | { id: number; kind: 'create'; model: Uint8Array | 'default'; backend: BackendPreference }
   | { id: number; kind: 'estimate'; request: FrameRequest }
   | { id: number; kind: 'projection'; k: PinholeIntrinsics; width: number; height: number; near: number; far: number }
+  | { id: number; kind: 'memory' }
   | { id: number; kind: 'dispose' };
 
 /** Worker → page: a reply, or wasm download progress for request `id`. */
@@ -25,5 +26,6 @@ export interface WorkerValues {
   create: EngineInfo;
   estimate: unknown;
   projection: Float32Array;
+  memory: MemoryUsage;
   dispose: null;
 }

@@ -265,3 +265,17 @@ export interface PoseResult {
   /** Time inside the wasm module for the whole frame, milliseconds. */
   totalMs: number;
 }
+
+/**
+ * Memory of one wasm instance: the page's (shared by all of its in-page estimators) or one
+ * worker's. A steady `heapBytesInUse` over many frames means no leak; after `dispose()` it falls
+ * back to what it was before the estimator was created.
+ */
+export interface MemoryUsage {
+  /** Size of the wasm linear memory. Wasm memories never shrink: freed bytes are reused. */
+  wasmMemoryBytes: number;
+  /** Bytes allocated by the Rust code and not yet freed. */
+  heapBytesInUse: number;
+  /** The largest `heapBytesInUse` so far. */
+  heapPeakBytes: number;
+}

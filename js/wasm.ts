@@ -12,6 +12,13 @@ import { defaultWasmUrl } from './wasm-url.js';
 export type Glue = typeof glue;
 
 let loading: Promise<Glue> | undefined;
+/** The instance, once {@link loadWasm} finished. */
+let loaded: Glue | undefined;
+
+/** This thread's wasm module if it is loaded (never starts a load). */
+export function loadedWasm(): Glue | undefined {
+  return loaded;
+}
 /** The size of the loaded module, for the progress of later loads. */
 let loadedBytes = 0;
 
@@ -50,6 +57,7 @@ export function loadWasm(url: string | undefined, onBytes: ByteProgress): Promis
     } catch (e) {
       throw new MaskedFusionError('INTERNAL', `cannot instantiate the wasm module: ${e instanceof Error ? e.message : String(e)}`, { cause: e });
     }
+    loaded = glue;
     return glue;
   })();
   loading = started;

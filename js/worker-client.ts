@@ -8,7 +8,7 @@ import { MaskedFusionError, deserializeError } from './errors.js';
 import type { ByteProgress } from './fetch.js';
 import { transferables, type FrameRequest } from './inputs.js';
 import type { WorkerReply, WorkerRequest, WorkerValues } from './protocol.js';
-import type { BackendPreference, PinholeIntrinsics, PoseResult } from './types.js';
+import type { BackendPreference, MemoryUsage, PinholeIntrinsics, PoseResult } from './types.js';
 
 type Pending = { resolve: (v: unknown) => void; reject: (e: MaskedFusionError) => void; onProgress?: ByteProgress };
 
@@ -120,6 +120,10 @@ export class WorkerEngine implements Engine {
 
   projection(k: PinholeIntrinsics, width: number, height: number, near: number, far: number): Promise<Float32Array> {
     return this.#connection.call({ kind: 'projection', k, width, height, near, far });
+  }
+
+  memoryUsage(): Promise<MemoryUsage> {
+    return this.#connection.call({ kind: 'memory' });
   }
 
   async dispose(): Promise<void> {

@@ -3,7 +3,7 @@
  * {@link WorkerRequest}s. Results go back as plain objects; errors as `{code, message}`.
  */
 
-import { LocalEngine, glProjection } from './engine.js';
+import { LocalEngine, glProjection, readMemoryUsage } from './engine.js';
 import { MaskedFusionError, serializeError } from './errors.js';
 import type { WorkerReply, WorkerRequest } from './protocol.js';
 import { loadWasm, type Glue } from './wasm.js';
@@ -42,6 +42,8 @@ async function handle(msg: WorkerRequest): Promise<{ value: unknown; transfer?: 
       const p = glProjection(needWasm(), msg.k, msg.width, msg.height, msg.near, msg.far);
       return { value: p, transfer: [p.buffer] };
     }
+    case 'memory':
+      return { value: readMemoryUsage(needWasm()) };
     case 'dispose':
       await engine?.dispose();
       engine = undefined;

@@ -60,9 +60,9 @@ function fixtureRoutes() {
 
 /**
  * Starts the server and Chromium and opens the test page. `hideWebGpu` removes `navigator.gpu`
- * before any script runs (a browser without WebGPU).
+ * before any script runs (a browser without WebGPU); `chromiumArgs` are added to the defaults.
  */
-export async function openHarness({ hideWebGpu = false } = {}) {
+export async function openHarness({ hideWebGpu = false, chromiumArgs = [] } = {}) {
   ensureModel();
   const server = await startServer({
     mounts: {
@@ -73,7 +73,7 @@ export async function openHarness({ hideWebGpu = false } = {}) {
     },
     routes: fixtureRoutes(),
   });
-  const browser = await chromium.launch({ executablePath: '/usr/bin/chromium', args: CHROMIUM_ARGS, headless: true });
+  const browser = await chromium.launch({ executablePath: '/usr/bin/chromium', args: [...CHROMIUM_ARGS, ...chromiumArgs], headless: true });
   const context = await browser.newContext();
   /** Every URL the browser asked for (page and workers), as Playwright saw it. */
   const requests = [];
