@@ -56,6 +56,33 @@ fn evaluates_the_linemod_layout_test_split() {
     assert!(err.to_string().contains("no frame"), "{err}");
 }
 
+/// The YCB-Video layout (lmo-dev frame 3 written as `data/0048/…-meta.mat` + `models/*/points.xyz`):
+/// detected, and its report equals the BOP layout's for the same frame — the same instances,
+/// the same estimates, the same metric values — so the `.mat` poses (metres, column-major 3×4×N),
+/// `factor_depth`, `intrinsic_matrix`, the label masks and the points files are all read right.
+#[test]
+fn evaluates_the_ycb_layout_like_the_same_frame_in_bop() {
+    let root = data_common::scratch("eval_ycb");
+    data_common::write_ycb_layout(&root);
+    let ycb = Dataset::open(&root, None).unwrap();
+    assert!(matches!(ycb, Dataset::Ycb { .. }));
+    let est = lite_estimator();
+    let options = EvalOptions { masks: MaskSource::Gt, ..Default::default() };
+    let got = evaluate(&est, &ycb, "ycb", &options).unwrap();
+    let bop = Dataset::open(&shared().join("data/lmo-dev"), Some(&shared().join("objects/lm"))).unwrap();
+    let want = evaluate(&est, &bop, "lmo-dev", &EvalOptions { max_frames: Some(1), ..options }).unwrap();
+    assert_eq!((got.frames, want.frames), (1, 1));
+    assert_eq!(got.objects.len(), 8, "the frame's 8 instances: {:?}", got.objects);
+    assert_eq!(got.objects.len(), want.objects.len());
+    for (g, w) in got.objects.iter().chain([&got.overall]).zip(want.objects.iter().chain([&want.overall])) {
+        assert_eq!((g.obj_id, g.count, g.missed), (w.obj_id, w.count, w.missed), "{}", w.name);
+        for (what, a, b) in [("add_01d", g.add_01d, w.add_01d), ("auc_adds", g.auc_adds, w.auc_adds), ("lt_2cm", g.lt_2cm, w.lt_2cm), ("mean_err_m", g.mean_err_m, w.mean_err_m)] {
+            assert!((a - b).abs() <= 1e-9, "{} {what}: YCB layout {a}, BOP layout {b}", w.name);
+        }
+    }
+    assert!(got.overall.mean_err_m > 0.0 && got.overall.mean_err_m.is_finite());
+}
+
 #[test]
 fn evaluates_every_visible_instance_of_lmo_dev() {
     let objects = shared().join("objects/lm");
