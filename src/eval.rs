@@ -61,6 +61,23 @@ pub struct Report {
     pub ms: BTreeMap<String, f64>,
     /// ADD-S accuracy at 0, 1, …, 100 mm (all objects).
     pub curve_mm: Vec<f64>,
+    /// Every evaluated instance, in dataset order (for failure analysis and picking samples).
+    #[serde(default)]
+    pub instances: Vec<Instance>,
+}
+
+/// One evaluated object instance.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Instance {
+    /// The frame: `scene/image` (BOP), `object/frame` (LineMOD), `video/frame` (YCB-Video).
+    pub frame: String,
+    pub obj_id: u32,
+    /// ADD (ADD-S for symmetric classes), metres; `None` when no pose was produced.
+    pub err_m: Option<f64>,
+    /// ADD-S, metres; `None` when no pose was produced.
+    pub adds_m: Option<f64>,
+    /// ADD(-S) < 0.1·diameter.
+    pub pass_01d: bool,
 }
 
 #[derive(Default)]
@@ -226,6 +243,17 @@ impl Dataset {
         Ok(out)
     }
 
+    /// A readable name of frame `f` (see [`Instance::frame`]).
+    fn frame_name(&self, f: FrameRef) -> String {
+        let leaf = |p: &Path| p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        match (self, f) {
+            (Dataset::Bop { scenes, .. }, FrameRef::Bop(i, id)) => format!("{}/{id:06}", leaf(&scenes[i])),
+            (Dataset::Ycb { videos, .. }, FrameRef::Ycb(i, frame)) => format!("{}/{frame:06}", leaf(videos[i].dir())),
+            (_, FrameRef::Linemod(obj, frame)) => format!("{obj:02}/{frame:04}"),
+            _ => format!("{f:?}"),
+        }
+    }
+
     fn sample(&self, f: FrameRef, cache: &mut Option<(usize, BopScene)>) -> Result<crate::data::bop::Sample> {
         match (self, f) {
             (Dataset::Bop { scenes, .. }, FrameRef::Bop(i, id)) => {
@@ -249,6 +277,7 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
     let mut per: Vec<Acc> = (0..classes.len()).map(|_| Acc::default()).collect();
     let mut ms: BTreeMap<String, f64> = BTreeMap::new();
     let mut frames = 0usize;
+    let mut instances = Vec::new();
     let mut cache = None;
     for f in dataset.frames()? {
         if options.max_frames.is_some_and(|m| frames >= m) {
@@ -303,17 +332,22 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
                 *ms.entry("posenet".into()).or_default() += o.timings.posenet_ms;
                 *ms.entry("refine".into()).or_default() += o.timings.refine_ms;
             }
+            let frame_name = dataset.frame_name(f);
             for (c, gt) in &wanted {
                 let acc = &mut per[*c];
                 let pts = &points[*c];
                 let est = result.objects.iter().find(|o| o.class_index == *c);
+                let mut instance = Instance { frame: frame_name.clone(), obj_id: gt.obj_id, err_m: None, adds_m: None, pass_01d: false };
                 match est {
                     Some(e) => {
                         let symmetric = classes[*c].symmetric;
                         let lm = if symmetric { metrics::adds_est2gt(pts, &gt.pose, &e.pose)?.0 } else { metrics::add(pts, &gt.pose, &e.pose)? };
-                        acc.add_pass.push(metrics::linemod_pass(lm, classes[*c].diameter));
-                        acc.adds.push(metrics::adds(pts, &gt.pose, &e.pose)?);
+                        let adds = metrics::adds(pts, &gt.pose, &e.pose)?;
+                        let pass = metrics::linemod_pass(lm, classes[*c].diameter);
+                        acc.add_pass.push(pass);
+                        acc.adds.push(adds);
                         acc.err.push(lm);
+                        instance = Instance { err_m: Some(lm), adds_m: Some(adds), pass_01d: pass, ..instance };
                     }
                     None => {
                         acc.add_pass.push(false);
@@ -322,6 +356,7 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
                         acc.missed += 1;
                     }
                 }
+                instances.push(instance);
             }
         }
     }
@@ -353,6 +388,7 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
         overall: all.row("all".into(), None),
         ms,
         curve_mm,
+        instances,
     })
 }
 
@@ -384,13 +420,13 @@ impl Report {
         );
         for r in self.objects.iter().chain(std::iter::once(&self.overall)) {
             s += &format!(
-                "| {} | {} | {:.1} % | {:.1} % | {:.1} % | {:.1} | {} | {} |\n",
+                "| {} | {} | {:.1} % | {:.1} % | {:.1} % | {} | {} | {} |\n",
                 r.name,
                 r.count,
                 100.0 * r.add_01d,
                 100.0 * r.auc_adds,
                 100.0 * r.lt_2cm,
-                1000.0 * r.mean_err_m,
+                if r.mean_err_m.is_finite() { format!("{:.1}", 1000.0 * r.mean_err_m) } else { "–".to_string() },
                 r.missed,
                 r.seg_iou.map_or("–".to_string(), |v| format!("{:.1} %", 100.0 * v))
             );
@@ -454,7 +490,7 @@ mod tests {
         assert!((r.mean_err_m - (0.053 / 3.0)).abs() < 1e-12);
         // AUC: same as the metric on the raw distances (∞ = failure).
         assert!((r.auc_adds - metrics::vocap_auc(&[0.0, 0.01, f64::INFINITY, 0.03], 0.1)).abs() < 1e-12);
-        let report = Report { dataset: "d".into(), masks: MaskSource::Gt, frames: 1, objects: vec![r.clone()], overall: r, ms: BTreeMap::new(), curve_mm: vec![0.0; 101] };
+        let report = Report { dataset: "d".into(), masks: MaskSource::Gt, frames: 1, objects: vec![r.clone()], overall: r, ms: BTreeMap::new(), curve_mm: vec![0.0; 101], instances: vec![] };
         assert!(report.markdown().contains("| x | 4 | 50.0 % |"));
     }
 

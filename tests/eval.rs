@@ -119,5 +119,15 @@ fn evaluates_every_visible_instance_of_lmo_dev() {
         assert!(json["ms"][k].as_f64().unwrap() > 0.0, "{k} ms");
     }
     assert_eq!(report.curve_mm.len(), 101);
+    // One instance record per evaluated instance; they add up to the rows.
+    assert_eq!(report.instances.len(), report.overall.count);
+    let passed = report.instances.iter().filter(|i| i.pass_01d).count();
+    assert!((passed as f64 / report.instances.len() as f64 - report.overall.add_01d).abs() < 1e-12);
+    assert!(report.instances.iter().all(|i| i.frame.ends_with(&format!("{:06}", i.frame[i.frame.len() - 6..].parse::<u32>().unwrap()))));
+    let symmetric = |id: u32| est.classes().iter().any(|c| c.obj_id == id && c.symmetric);
+    for i in &report.instances {
+        let (err, adds) = (i.err_m.unwrap(), i.adds_m.unwrap());
+        assert!(err.is_finite() && (symmetric(i.obj_id) || adds <= err + 1e-12), "{i:?}: ADD-S ≤ ADD");
+    }
     assert_eq!(report.markdown().lines().filter(|l| l.starts_with("| ")).count(), 2 + report.objects.len());
 }

@@ -82,6 +82,11 @@ impl YcbVideo {
         Ok(Self { dir: dir.to_path_buf() })
     }
 
+    /// The video folder.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
     fn path(&self, frame: u32, suffix: &str) -> PathBuf {
         self.dir.join(format!("{frame:06}-{suffix}"))
     }
