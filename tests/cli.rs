@@ -162,11 +162,14 @@ fn sample_is_the_main_job() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     if root().join("models/default.mfb").is_file() {
-        // The shipped model on the bundled samples: every synthetic sample (SegNet masks) must
-        // have all its objects found and posed within 10 % of their diameter.
+        // The shipped model on the bundled samples: every sample that samples/index.json marks
+        // `verified` must have all its objects found and posed within 10 % of their diameter.
+        let index: Vec<serde_json::Value> = serde_json::from_str(&std::fs::read_to_string(root().join("samples/index.json")).unwrap()).unwrap();
+        let verified: Vec<&serde_json::Value> = index.iter().filter(|e| e["verified"] == true).map(|e| &e["dir"]).collect();
+        assert!(!verified.is_empty(), "samples/index.json marks no sample verified");
         let samples = v["samples"].as_array().expect("per-sample results");
-        assert!(!samples.is_empty());
-        for s in samples.iter().filter(|s| s["masks"] == "SegNet") {
+        assert_eq!(samples.len(), index.len());
+        for s in samples.iter().filter(|s| verified.contains(&&s["sample"])) {
             for o in s["objects"].as_array().unwrap() {
                 assert_eq!(o["pass"], true, "sample {}: {o}", s["sample"]);
             }

@@ -97,21 +97,7 @@ test('a backend name other than auto/webgpu/cpu rejects with INVALID_ARGUMENT', 
   for (const [name, err] of Object.entries(r)) assertError(err, 'INVALID_ARGUMENT', name);
 });
 
-test("model 'default' rejects with NO_DEFAULT_MODEL (no model ships yet), also through estimatePoses", async () => {
-  const r = await h.run(async () => {
-    const c = await T.canonical([1]);
-    return {
-      create: await T.errorOf(MF.MaskedFusion.create({ model: 'default', backend: 'cpu' })),
-      topLevel: await T.errorOf(MF.estimatePoses(c.rgb, c.depth, c.intrinsics, { masks: c.masks })),
-      topLevelBadInput: await T.errorOf(MF.estimatePoses(c.rgb, c.depth, { fx: 0, fy: 1, cx: 0, cy: 0 })),
-      defaultModelBytes: (await import('/pkg/wasm/maskedfusion.js')).defaultModel().length,
-    };
-  });
-  assertError(r.create, 'NO_DEFAULT_MODEL', 'create');
-  assertError(r.topLevel, 'NO_DEFAULT_MODEL', 'estimatePoses');
-  assertError(r.topLevelBadInput, 'INVALID_INTRINSICS', 'estimatePoses checks its inputs before loading a model');
-  assert.equal(r.defaultModelBytes, 0);
-});
+// model: 'default' (with and without a default model in the build): default-model.test.mjs.
 
 test('a model URL that does not exist rejects with NETWORK', async () => {
   const r = await h.run(() => T.errorOf(MF.MaskedFusion.create({ model: '/models/missing.mfb', backend: 'cpu' })));

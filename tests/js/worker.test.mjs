@@ -69,7 +69,6 @@ test('worker mode: DOM images are read on the main thread; errors keep their cod
       fromBytes,
       badDepth: await T.errorOf(inWorker.estimatePoses(c.rgb, { ...c.depth, scale: -1 }, c.intrinsics, opts)),
       badWeights: await T.errorOf(MF.MaskedFusion.createInWorker({ model: new Uint8Array(1000), backend: 'cpu' })),
-      noDefault: await T.errorOf(MF.MaskedFusion.createInWorker({ model: 'default', backend: 'cpu' })),
       badProjection: await T.errorOf(inWorker.cameraProjection({ fx: 500, fy: 500, cx: 320, cy: 240 }, 640, 480, 5, 1)),
       projection: [...(await inWorker.cameraProjection({ fx: 500, fy: 500, cx: 320, cy: 240 }, 640, 480, 0.1, 10))],
       projectionHere: [...(await inThread.cameraProjection({ fx: 500, fy: 500, cx: 320, cy: 240 }, 640, 480, 0.1, 10))],
@@ -78,7 +77,6 @@ test('worker mode: DOM images are read on the main thread; errors keep their cod
   assertSamePoses(r.fromImage, r.fromBytes, 0, 'ImageBitmap in worker mode');
   assertError(r.badDepth, 'INVALID_DEPTH', 'bad depth');
   assertError(r.badWeights, 'INVALID_WEIGHTS', 'bad weights (rejected inside the worker)');
-  assertError(r.noDefault, 'NO_DEFAULT_MODEL', "'default' in a worker");
   assertError(r.badProjection, 'INVALID_ARGUMENT', 'projection with near > far (rejected inside the worker)');
   assert.deepEqual(r.projection, r.projectionHere);
 });

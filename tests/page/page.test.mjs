@@ -5,7 +5,7 @@
 // MF_PAGE_MODEL: the model of the estimated-pose IoU check (a /test-models/… URL = .work/…, or a
 // .mfb file); default the untrained bundle, for which that check is skipped with its reason.
 import assert from 'node:assert/strict';
-import { readFileSync } from 'node:fs';
+import { existsSync, readFileSync } from 'node:fs';
 import { join } from 'node:path';
 import { after, before, describe, test } from 'node:test';
 import { toGl } from '../../www/js/parse.js';
@@ -31,7 +31,12 @@ async function listedObjects(page) {
   return page.$$eval('#objects .object-item .object-label', (els) => els.map((e) => e.firstChild.textContent));
 }
 
-const SAMPLE_DIRS = JSON.parse(readFileSync(join(SAMPLE, '../index.json'), 'utf8')).map((s) => s.dir);
+const SAMPLE_LIST = JSON.parse(readFileSync(join(SAMPLE, '../index.json'), 'utf8'));
+const SAMPLE_DIRS = SAMPLE_LIST.map((s) => s.dir);
+/** Whether this build ships models/default.mfb (then the page loads it when no ?model is given). */
+const HAS_DEFAULT = existsSync(join(SAMPLE, '../../models/default.mfb'));
+/** The samples the default model is checked on (samples/index.json `verified`). */
+const VERIFIED = SAMPLE_LIST.filter((s) => s.verified).map((s) => s.dir);
 
 /** Picks a bundled sample (the list comes from samples/index.json) and loads it. */
 async function loadSample(page, dir = 'lmo-000003') {
@@ -52,10 +57,18 @@ function reportIoU(name, iou) {
 }
 
 describe('demo page', () => {
-  test('no ?model: a clear message that no default model ships (NO_DEFAULT_MODEL); dropping a .mfb bundle loads it', async () => {
+  test(HAS_DEFAULT ? 'no ?model: the embedded default model loads, with its display meshes' : 'no ?model: a clear message that no default model ships (NO_DEFAULT_MODEL); dropping a .mfb bundle loads it', async () => {
     const { page, close } = await suite.open('?backend=cpu');
     try {
       const snap = await modelSettled(page);
+      if (HAS_DEFAULT) {
+        assert.equal(snap.modelStatus, 'ready', JSON.stringify(snap.error));
+        assert.match(await page.textContent('#model-name'), /default model.*8 classes/s);
+        assert.equal(await page.isVisible('#model-notice'), false, 'the default model carries display meshes');
+        assert.equal((await banner(page)).visible, false);
+        await screenshot(page, '01-default-model');
+        return;
+      }
       assert.equal(snap.modelStatus, 'missing');
       const notice = await page.textContent('#model-notice');
       assert.match(notice, /NO_DEFAULT_MODEL/);
@@ -234,7 +247,29 @@ describe('demo page', () => {
     }
   });
 
-  test(`overlay at the estimated poses matches the label image: IoU ≥ ${MIN_IOU} per object (MF_PAGE_MODEL)`, async (t) => {
+  test(`overlay at the estimated poses matches the label image: IoU ≥ ${MIN_IOU} per object (the default model on its verified samples, or MF_PAGE_MODEL)`, async (t) => {
+    if (HAS_DEFAULT && !process.env.MF_PAGE_MODEL) {
+      assert.ok(VERIFIED.length > 0, 'samples/index.json marks no sample verified');
+      for (const dir of VERIFIED) {
+        const { page, close } = await suite.open('?backend=cpu');
+        try {
+          const snap = await modelSettled(page);
+          assert.equal(snap.modelStatus, 'ready', JSON.stringify(snap.error));
+          await loadSample(page, dir);
+          await page.waitForFunction(() => window.mfDemo.state.poseSource === 'estimate', null, { timeout: 600_000 });
+          const sampleLabels = decodePngNode(readFileSync(join(SAMPLE, '..', dir, 'label.png'))).data;
+          const gt = JSON.parse(readFileSync(join(SAMPLE, '..', dir, 'scene_gt.json'), 'utf8'));
+          const ids = [...new Set(gt.map((g) => g.obj_id))].filter((id) => sampleLabels.includes(id));
+          const iou = silhouetteIoU((await renderedIds(page)).ids, sampleLabels, ids);
+          reportIoU(`estimated overlay (default model, ${dir})`, iou);
+          await screenshot(page, `09-estimated-overlay-${dir}`);
+          for (const id of ids) assert.ok(iou[id] >= MIN_IOU, `${dir}: object ${id}: IoU ${iou[id].toFixed(3)} < ${MIN_IOU}`);
+        } finally {
+          await close();
+        }
+      }
+      return;
+    }
     const model = estimateModel();
     if (model.untrained) {
       const reason = `the model (${model.url}, "${model.description}") is untrained, so its poses are random; set MF_PAGE_MODEL to a trained .mfb bundle to run this check`;

@@ -181,7 +181,9 @@ async function loadModel(source, backend = state.backendPref) {
           ? fetchBundleInfo(source.url).catch(() => null)
           : source.kind === 'bytes'
             ? Promise.resolve().then(() => readBundle(source.bytes))
-            : Promise.resolve(null);
+            : // The SDK runs its embedded copy; the display meshes come from the same file next to
+              // the page (range requests: header and meshes only).
+              fetchBundleInfo(new URL('models/default.mfb', location.href).href).catch(() => null);
     const [est, bundle] = await Promise.all([created, info]);
     if (gen !== state.modelGen) {
       est.dispose();
