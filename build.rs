@@ -42,7 +42,9 @@ fn main() {
 
     // The wasm build embeds the shipped default model when `models/default.mfb` exists.
     println!("cargo::rustc-check-cfg=cfg(mf_default_model)");
-    println!("cargo:rerun-if-changed=models/default.mfb");
+    // The folder, not the file: a path that does not exist is always stale to cargo, which would
+    // rebuild the crate on every command while no default model ships.
+    println!("cargo:rerun-if-changed=models");
     if root.join("models/default.mfb").is_file() {
         println!("cargo:rustc-cfg=mf_default_model");
     }
