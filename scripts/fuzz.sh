@@ -31,7 +31,8 @@ for t in "${targets[@]}"; do
   max_len=65536
   [ "$t" = pth ] && max_len=1200000
   echo "== $t: ${seconds}s"
-  cargo +nightly fuzz run -O --debug-assertions "$t" "$work/corpus/$t" -- \
+  # The binary `cargo fuzz run` would start, started directly (no rebuild check per target).
+  "$CARGO_TARGET_DIR/$triple/release/$t" "$work/corpus/$t" \
     -max_total_time="$seconds" -max_len="$max_len" -rss_limit_mb=2048 -malloc_limit_mb=1024 -timeout=30 \
     -artifact_prefix="$work/artifacts/$t/" -print_final_stats=1 2>&1 | tee "$work/$t.log" | grep -E "^(#[0-9]+ +DONE|stat::|==[0-9]+==|SUMMARY|Done)" || true
 done

@@ -107,7 +107,12 @@ if (HAS_DEFAULT) {
   const bundle = readBundle(new Uint8Array(readFileSync(DEFAULT_MODEL)));
 
   test('the build embeds models/default.mfb', async () => {
-    const n = await h.run(async () => (await import('/pkg/wasm/maskedfusion.js')).defaultModel().length);
+    const n = await h.run(async () => {
+      const est = await MF.MaskedFusion.create({ model: 'default', backend: 'cpu' }); // loads the wasm
+      const bytes = (await import('/pkg/wasm/maskedfusion.js')).defaultModel().length;
+      await est.dispose();
+      return bytes;
+    });
     assert.equal(n, readFileSync(DEFAULT_MODEL).length);
   });
 

@@ -250,6 +250,7 @@ describe('demo page', () => {
   test(`overlay at the estimated poses matches the label image: IoU ≥ ${MIN_IOU} per object (the default model on its verified samples, or MF_PAGE_MODEL)`, async (t) => {
     if (HAS_DEFAULT && !process.env.MF_PAGE_MODEL) {
       assert.ok(VERIFIED.length > 0, 'samples/index.json marks no sample verified');
+      const failures = [];
       for (const dir of VERIFIED) {
         const { page, close } = await suite.open('?backend=cpu');
         try {
@@ -263,11 +264,12 @@ describe('demo page', () => {
           const iou = silhouetteIoU((await renderedIds(page)).ids, sampleLabels, ids);
           reportIoU(`estimated overlay (default model, ${dir})`, iou);
           await screenshot(page, `09-estimated-overlay-${dir}`);
-          for (const id of ids) assert.ok(iou[id] >= MIN_IOU, `${dir}: object ${id}: IoU ${iou[id].toFixed(3)} < ${MIN_IOU}`);
+          for (const id of ids) if (!(iou[id] >= MIN_IOU)) failures.push(`${dir}: object ${id}: IoU ${iou[id].toFixed(3)} < ${MIN_IOU}`);
         } finally {
           await close();
         }
       }
+      assert.deepEqual(failures, []);
       return;
     }
     const model = estimateModel();
