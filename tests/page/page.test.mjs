@@ -261,6 +261,8 @@ describe('demo page', () => {
           const sampleLabels = decodePngNode(readFileSync(join(SAMPLE, '..', dir, 'label.png'))).data;
           const gt = JSON.parse(readFileSync(join(SAMPLE, '..', dir, 'scene_gt.json'), 'utf8'));
           const ids = [...new Set(gt.map((g) => g.obj_id))].filter((id) => sampleLabels.includes(id));
+          // The sample's annotated objects are the ones listed.
+          assert.deepEqual((await listedObjects(page)).sort(), ids.map((id) => EXPECTED_OBJECTS[IDS.indexOf(id)]).sort(), `${dir}: listed objects`);
           const iou = silhouetteIoU((await renderedIds(page)).ids, sampleLabels, ids);
           reportIoU(`estimated overlay (default model, ${dir})`, iou);
           await screenshot(page, `09-estimated-overlay-${dir}`);
