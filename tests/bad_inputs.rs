@@ -12,6 +12,8 @@
 //! with its ape mask — exactly as before the suite started.
 #![cfg(not(target_arch = "wasm32"))]
 
+mod common;
+
 use burn::prelude::*;
 use maskedfusion::bundle::{Bundle, BundleBuilder, FORMAT_VERSION, MAGIC, POSENET, REFINER, SEGNET};
 use maskedfusion::camera::{Intrinsics, Viewport, parse_intrinsics_json};
@@ -205,23 +207,6 @@ struct Fixture {
     baseline: Vec<ObjectPose>,
 }
 
-/// An untrained lite bundle of the 8 LM-O objects, from `maskedfusion init-bundle`.
-fn init_bundle() -> Vec<u8> {
-    let objects = std::env::var("MF_OBJECTS").map(PathBuf::from).unwrap_or_else(|_| root().join("../shared/objects/lm"));
-    assert!(objects.is_dir(), "shared object models not found at {}", objects.display());
-    let out = std::env::temp_dir().join(format!("mf-bad-inputs-{}.mfb", std::process::id()));
-    let status = std::process::Command::new(env!("CARGO_BIN_EXE_maskedfusion"))
-        .args(["init-bundle", "--objects"])
-        .arg(&objects)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .expect("run maskedfusion init-bundle");
-    assert!(status.status.success(), "init-bundle: {}", String::from_utf8_lossy(&status.stderr));
-    let bytes = std::fs::read(&out).unwrap();
-    let _ = std::fs::remove_file(&out);
-    bytes
-}
 
 fn good_options() -> EstimateOptions {
     EstimateOptions { refine_iterations: 0, ..Default::default() }
@@ -236,7 +221,7 @@ fn fixture() -> Fixture {
     let depth = DepthImage::decode_png(&files.depth_png, scale.unwrap() as f32 / 1000.0).unwrap();
     let labels = image::load_from_memory(&files.label_png).unwrap().to_luma8().into_raw();
     let frame = RgbdFrame::new(rgb, depth, k).unwrap();
-    let model = init_bundle();
+    let model = common::init_bundle();
     let est = Estimator::from_bundle(&Bundle::from_bytes(&model).unwrap(), Device::flex()).unwrap();
     assert_eq!(est.classes()[0].obj_id, 1, "class 0 is the ape");
     let ape = ObjectMask { class: 0, mask: Mask::from_labels(W as usize, H as usize, &labels, 1).unwrap() };

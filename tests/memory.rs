@@ -7,6 +7,8 @@
 //! MF_MEMORY_CALLS overrides the number of calls per backend (default 200).
 #![cfg(not(target_arch = "wasm32"))]
 
+mod common;
+
 use burn::prelude::*;
 use maskedfusion::bundle::Bundle;
 use maskedfusion::camera::parse_intrinsics_json;
@@ -75,23 +77,6 @@ fn calls() -> usize {
     std::env::var("MF_MEMORY_CALLS").ok().and_then(|v| v.parse().ok()).unwrap_or(200)
 }
 
-/// An untrained lite bundle of the 8 LM-O objects, from `maskedfusion init-bundle`.
-fn init_bundle() -> Vec<u8> {
-    let objects = std::env::var("MF_OBJECTS").map(PathBuf::from).unwrap_or_else(|_| root().join("../shared/objects/lm"));
-    assert!(objects.is_dir(), "shared object models not found at {}", objects.display());
-    let out = std::env::temp_dir().join(format!("mf-memory-{}.mfb", std::process::id()));
-    let run = std::process::Command::new(env!("CARGO_BIN_EXE_maskedfusion"))
-        .args(["init-bundle", "--objects"])
-        .arg(&objects)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .expect("run maskedfusion init-bundle");
-    assert!(run.status.success(), "init-bundle: {}", String::from_utf8_lossy(&run.stderr));
-    let bytes = std::fs::read(&out).unwrap();
-    let _ = std::fs::remove_file(&out);
-    bytes
-}
 
 /// The bundled LM-O sample with the annotated masks of its objects 1 (ape) and 5 (can).
 fn sample() -> (RgbdFrame, Vec<u8>) {
@@ -120,7 +105,7 @@ fn masks(est: &Estimator, frame: &RgbdFrame, labels: &[u8]) -> ProvidedMasks {
 /// sampled after warm-up, then after dropping the estimator.
 fn memory_stays_flat(device: Device, name: &str) {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let model = init_bundle();
+    let model = common::init_bundle();
     let (frame, labels) = sample();
     let options = EstimateOptions { refine_iterations: 2, ..Default::default() };
     // One full cycle first: what a backend allocates once per process (thread pools, caches

@@ -34,3 +34,23 @@ pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len(), "length mismatch");
     a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
 }
+
+/// An untrained lite bundle of the 8 LM-O objects, written by `maskedfusion init-bundle`
+/// (`MF_OBJECTS`, else `../shared/objects/lm`; a missing folder fails loudly).
+pub fn init_bundle() -> Vec<u8> {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let objects = std::env::var("MF_OBJECTS").map(PathBuf::from).unwrap_or_else(|_| root.join("../shared/objects/lm"));
+    assert!(objects.is_dir(), "shared object models not found at {}", objects.display());
+    let out = std::env::temp_dir().join(format!("mf-init-bundle-{}-{:?}.mfb", std::process::id(), std::thread::current().id()));
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_maskedfusion"))
+        .args(["init-bundle", "--objects"])
+        .arg(&objects)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("run maskedfusion init-bundle");
+    assert!(run.status.success(), "init-bundle: {}", String::from_utf8_lossy(&run.stderr));
+    let bytes = std::fs::read(&out).unwrap();
+    let _ = std::fs::remove_file(&out);
+    bytes
+}
