@@ -218,7 +218,9 @@ struct TrainArgs {
     max_items: Option<usize>,
     #[arg(long)]
     seed: Option<u64>,
-    /// Training device: flex (CPU, default), ndarray, or vulkan / cuda in builds with that feature.
+    /// Training device: flex (CPU, default), ndarray, or vulkan[:N] / cuda[:N] in builds with that
+    /// feature; several comma-separated (e.g. cuda:0,cuda:1) train data-parallel through burn's
+    /// multi-device train step.
     #[arg(long)]
     device: Option<String>,
     /// No progress bar.

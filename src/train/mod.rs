@@ -2,6 +2,7 @@
 
 pub mod examples;
 pub mod loss;
+pub mod parallel;
 pub mod plot;
 pub mod pose;
 pub mod refine;
@@ -14,22 +15,35 @@ use burn::prelude::Device;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-/// The autodiff device a run trains on: `flex` (default, CPU), `ndarray` (CPU), and, in builds
-/// with the cargo feature of the same name, `vulkan` or `cuda` (the GPU backends burn offers;
-/// e.g. `cargo run --release --features cuda -- train pose --config run.json` with
-/// `"device": "cuda"` on a GPU box).
+/// The autodiff training devices of `spec`: one name, or several comma-separated for
+/// data-parallel training ([`parallel::DataParallel`], the first is the main device). Names:
+/// `flex` (CPU, default), `ndarray`, and in builds with that cargo feature `cuda` / `cuda:N` and
+/// `vulkan` / `vulkan:N` (the N-th discrete GPU).
+pub fn training_devices(spec: &str) -> Result<Vec<Device>> {
+    let spec = if spec.trim().is_empty() { "flex" } else { spec };
+    spec.split(',').map(|name| training_device(name.trim())).collect()
+}
+
+/// One autodiff training device by name (see [`training_devices`]).
 pub fn training_device(name: &str) -> Result<Device> {
+    let (kind, index) = match name.split_once(':') {
+        Some((k, i)) => {
+            let i: usize = i.parse().map_err(|_| Error::InvalidArgument(format!("training device `{name}`: bad device index")))?;
+            (k, Some(i))
+        }
+        None => (name, None),
+    };
     #[allow(deprecated)]
-    let device = match name {
-        "flex" | "" => Device::flex(),
-        "ndarray" => Device::ndarray(),
+    let device = match (kind, index) {
+        ("flex" | "", None) => Device::flex(),
+        ("ndarray", None) => Device::ndarray(),
         #[cfg(feature = "vulkan")]
-        "vulkan" => Device::vulkan(burn::tensor::DeviceKind::DefaultDevice),
+        ("vulkan", i) => Device::vulkan(i.map_or(burn::tensor::DeviceKind::DefaultDevice, burn::tensor::DeviceKind::DiscreteGpu)),
         #[cfg(feature = "cuda")]
-        "cuda" => Device::cuda(burn::tensor::DeviceIndex::Default),
-        other => {
+        ("cuda", i) => Device::cuda(i.map_or(burn::tensor::DeviceIndex::Default, burn::tensor::DeviceIndex::Specified)),
+        _ => {
             return Err(Error::InvalidArgument(format!(
-                "training device `{other}` is not available in this build (flex, ndarray; vulkan and cuda need the cargo features of that name)"
+                "training device `{name}` is not available in this build (flex, ndarray; vulkan[:N] and cuda[:N] need the cargo features of that name)"
             )));
         }
     };

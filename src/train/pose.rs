@@ -17,8 +17,10 @@ use crate::nn::PoseNet;
 use crate::preprocess::crop::SplitMix64;
 use crate::weights;
 use burn::module::Module;
-use burn::optim::{GradientsAccumulator, GradientsParams};
+use super::parallel::{DataParallel, ShareOutput, module_device, split_shares};
+use burn::optim::GradientsParams;
 use burn::prelude::*;
+use burn::train::{InferenceStep, TrainOutput, TrainStep};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -45,7 +47,8 @@ pub struct PoseTrainConfig {
     pub max_items_per_epoch: Option<usize>,
     /// Optimiser steps between checkpoints.
     pub checkpoint_every: usize,
-    /// `flex` (CPU, default), `ndarray`, or a GPU backend of the build (see `training_device`).
+    /// `flex` (CPU, default), `ndarray`, or a GPU backend of the build; several, comma-separated
+    /// (`cuda:0,cuda:1`), train data-parallel (see `training_devices`).
     pub device: String,
     pub augment: Augment,
     pub weight: ConfidenceWeight,
@@ -174,8 +177,9 @@ pub fn example_tensors(ex: &PoseExample, device: &Device) -> (Tensor<4>, Option<
     (image, mask, points, choose, obj)
 }
 
-/// One forward + backward pass; returns (loss, distance of the most confident point, grads).
-pub fn pose_step(posenet: &PoseNet, ex: &PoseExample, w: f32, device: &Device) -> Result<(f32, f32, GradientsParams)> {
+/// One forward pass; returns the loss tensor, its value and the distance of the most confident
+/// point.
+pub fn pose_forward(posenet: &PoseNet, ex: &PoseExample, w: f32, device: &Device) -> Result<(Tensor<1>, f32, f32)> {
     let (image, mask, points, choose, obj) = example_tensors(ex, device);
     let out = posenet.forward(image, mask, points.clone(), choose, obj)?;
     let m = ex.model_points.len() / 3;
@@ -190,8 +194,13 @@ pub fn pose_step(posenet: &PoseNet, ex: &PoseExample, w: f32, device: &Device) -
     let c = confidence.detach().into_data().try_to_vec::<f32>().map_err(|e| Error::Backend(format!("{e:?}")))?;
     let d = dis.detach().into_data().try_to_vec::<f32>().map_err(|e| Error::Backend(format!("{e:?}")))?;
     let best = c.iter().enumerate().fold(0, |b, (i, &v)| if v > c[b] { i } else { b });
-    let grads = GradientsParams::from_grads(loss.backward(), posenet);
-    Ok((loss_value, d.get(best).copied().unwrap_or(f32::NAN), grads))
+    Ok((loss, loss_value, d.get(best).copied().unwrap_or(f32::NAN)))
+}
+
+/// One forward + backward pass; returns (loss, distance of the most confident point, grads).
+pub fn pose_step(posenet: &PoseNet, ex: &PoseExample, w: f32, device: &Device) -> Result<(f32, f32, GradientsParams)> {
+    let (loss, value, dis) = pose_forward(posenet, ex, w, device)?;
+    Ok((value, dis, GradientsParams::from_grads(loss.backward(), posenet)))
 }
 
 /// Whether `examples` can share one forward pass (same CNN input size, point and mask counts;
@@ -206,6 +215,12 @@ pub fn batchable(examples: &[PoseExample]) -> bool {
 /// losses, so the gradient equals the average of [`pose_step`]'s. Returns per-crop losses and
 /// distances of the most confident point, and the gradients.
 pub fn pose_batch_step(posenet: &PoseNet, examples: &[PoseExample], w: f32, device: &Device) -> Result<(Vec<f32>, Vec<f32>, GradientsParams)> {
+    let (total, losses, distances) = pose_batch_forward(posenet, examples, w, device)?;
+    Ok((losses, distances, GradientsParams::from_grads(total.backward(), posenet)))
+}
+
+/// The forward half of [`pose_batch_step`]: the mean loss tensor, per-crop losses and distances.
+pub fn pose_batch_forward(posenet: &PoseNet, examples: &[PoseExample], w: f32, device: &Device) -> Result<(Tensor<1>, Vec<f32>, Vec<f32>)> {
     let Some(first) = examples.first() else {
         return Err(Error::InvalidArgument("empty training batch".into()));
     };
@@ -255,7 +270,6 @@ pub fn pose_batch_step(posenet: &PoseNet, examples: &[PoseExample], w: f32, devi
     if !loss_value.is_finite() {
         return Err(Error::Backend("training diverged: non-finite loss".into()));
     }
-    let grads = GradientsParams::from_grads(total.backward(), posenet);
     let mut best_dis = Vec::with_capacity(b);
     let mut losses = Vec::with_capacity(b);
     for i in 0..b {
@@ -264,7 +278,74 @@ pub fn pose_batch_step(posenet: &PoseNet, examples: &[PoseExample], w: f32, devi
         best_dis.push(distances[i * n + best]);
         losses.push(loss_value);
     }
-    Ok((losses, best_dis, grads))
+    Ok((total, losses, best_dis))
+}
+
+/// The mean loss of `examples` as one tensor (one forward pass when they are [`batchable`], else
+/// one per crop), with per-crop losses and distances of the most confident point.
+pub fn pose_examples_forward(posenet: &PoseNet, examples: &[PoseExample], w: f32, device: &Device) -> Result<(Tensor<1>, Vec<f32>, Vec<f32>)> {
+    if batchable(examples) {
+        return pose_batch_forward(posenet, examples, w, device);
+    }
+    let (mut total, mut losses, mut distances): (Option<Tensor<1>>, Vec<f32>, Vec<f32>) = (None, Vec::new(), Vec::new());
+    for ex in examples {
+        let (loss, value, dis) = pose_forward(posenet, ex, w, device)?;
+        total = Some(match total {
+            Some(t) => t + loss,
+            None => loss,
+        });
+        losses.push(value);
+        distances.push(dis);
+    }
+    let total = total.ok_or_else(|| Error::InvalidArgument("empty training batch".into()))?;
+    Ok((total / examples.len() as f32, losses, distances))
+}
+
+/// One device's share of a PoseNet training step (see [`super::parallel`]).
+pub struct PoseShare {
+    /// Position of the share in the batch.
+    pub index: usize,
+    pub examples: Vec<PoseExample>,
+    /// The loss's confidence weight `w`.
+    pub w: f32,
+    /// The share's fraction of the batch: its mean loss is scaled by it, so the shares' summed
+    /// gradients are the gradient of the whole batch's mean loss.
+    pub fraction: f32,
+}
+
+impl TrainStep for PoseNet {
+    type Input = PoseShare;
+    type Output = ShareOutput;
+
+    fn step(&self, share: PoseShare) -> TrainOutput<ShareOutput> {
+        let run = || -> Result<(Vec<f32>, Vec<f32>, GradientsParams)> {
+            let device = module_device(self)?;
+            let (total, losses, distances) = pose_examples_forward(self, &share.examples, share.w, &device)?;
+            Ok((losses, distances, GradientsParams::from_grads((total * share.fraction).backward(), self)))
+        };
+        match run() {
+            Ok((losses, metrics, grads)) => TrainOutput { grads, item: ShareOutput { index: share.index, losses, metrics, error: None } },
+            Err(e) => TrainOutput { grads: GradientsParams::new(), item: ShareOutput::failed(share.index, e) },
+        }
+    }
+}
+
+impl InferenceStep for PoseNet {
+    type Input = PoseShare;
+    type Output = ShareOutput;
+
+    /// The share's losses and distances without gradients.
+    fn step(&self, share: PoseShare) -> ShareOutput {
+        let run = || -> Result<(Vec<f32>, Vec<f32>)> {
+            let device = module_device(self)?;
+            let (_, losses, distances) = pose_examples_forward(self, &share.examples, share.w, &device)?;
+            Ok((losses, distances))
+        };
+        match run() {
+            Ok((losses, metrics)) => ShareOutput { index: share.index, losses, metrics, error: None },
+            Err(e) => ShareOutput::failed(share.index, e),
+        }
+    }
 }
 
 /// The training items in epoch order: images shuffled, each image's instances together (so a
@@ -324,7 +405,8 @@ impl PoseData {
 pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Result<TrainState> {
     let mut run = super::RunFolder::open(out, config, &config.init, "posenet.bpk", POSENET, "epoch,step,loss,dis_m,w,seconds")?;
     let header = run.header.clone();
-    let device = super::training_device(&config.device)?;
+    let parallel = DataParallel::<PoseNet>::new(super::training_devices(&config.device)?)?;
+    let device = parallel.main_device().clone();
     let mut posenet = weights::load_bytes(PoseNet::new(&header.config.posenet, &device)?, &run.start_weights()?)?.train();
     let mut optim = run.optimizer()?;
     let mut weight = run.state.weight.unwrap_or(config.weight);
@@ -351,24 +433,17 @@ pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Re
             if pending.is_empty() {
                 continue;
             }
-            let (losses, distances, grads) = if batchable(&pending) {
-                pose_batch_step(&posenet, &pending, weight.w, &device)?
-            } else {
-                let mut accum = GradientsAccumulator::<PoseNet>::new();
-                let (mut losses, mut distances) = (Vec::new(), Vec::new());
-                for ex in &pending {
-                    let (loss, dis, grads) = pose_step(&posenet, ex, weight.w, &device)?;
-                    accum.accumulate(&posenet, grads);
-                    losses.push(loss);
-                    distances.push(dis);
-                }
-                (losses, distances, accum.grads())
-            };
-            pending.clear();
+            let total = pending.len() as f32;
+            let shares = split_shares(std::mem::take(&mut pending), parallel.devices().len())
+                .into_iter()
+                .enumerate()
+                .map(|(index, examples)| PoseShare { index, fraction: examples.len() as f32 / total, examples, w: weight.w })
+                .collect();
+            let (outputs, grads) = parallel.step(&posenet, shares)?;
             posenet = optim.step(config.lr, posenet, grads);
             run.state.steps += 1;
             let seconds = run.seconds();
-            for (loss, dis) in losses.iter().zip(&distances) {
+            for (loss, dis) in outputs.iter().flat_map(|o| o.losses.iter().zip(&o.metrics)) {
                 sum_dis += *dis as f64;
                 count += 1;
                 let (epoch, steps) = (run.state.epoch, run.state.steps);

@@ -15,8 +15,10 @@ use crate::pose::{quaternion_from_matrix, quaternion_matrix};
 use crate::preprocess::crop::SplitMix64;
 use crate::weights;
 use burn::module::Module;
+use super::parallel::{DataParallel, ShareOutput, module_device, split_shares};
 use burn::optim::{GradientsAccumulator, GradientsParams};
 use burn::prelude::*;
+use burn::train::{InferenceStep, TrainOutput, TrainStep};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -37,7 +39,8 @@ pub struct RefineTrainConfig {
     pub min_visib: f64,
     pub max_items_per_epoch: Option<usize>,
     pub checkpoint_every: usize,
-    /// `flex` (CPU, default), `ndarray`, or a GPU backend of the build (see `training_device`).
+    /// `flex` (CPU, default), `ndarray`, a GPU backend of the build, or several comma-separated
+    /// (data-parallel, see `training_devices`).
     pub device: String,
     pub augment: Augment,
 }
@@ -132,13 +135,80 @@ pub fn refine_step(
     Ok((losses, grads))
 }
 
+/// What the refiner trains: the refiner, and the frozen PoseNet whose poses and embeddings it
+/// refines (it gets no gradients: its outputs are detached). One module, so burn's multi-device
+/// step forks both onto each worker's device.
+#[derive(Module, Debug)]
+pub struct RefinerTraining {
+    pub refiner: PoseRefineNet,
+    pub posenet: PoseNet,
+}
+
+/// One device's share of a refiner training step (see [`super::parallel`]).
+pub struct RefineShare {
+    /// Position of the share in the batch.
+    pub index: usize,
+    pub examples: Vec<PoseExample>,
+    /// Refiner passes per example.
+    pub iterations: usize,
+}
+
+impl RefinerTraining {
+    /// Runs the share; with `backward`, also the summed gradients of every pass of every example
+    /// (DenseFusion's refiner training sums them, so any split of a batch gives the same sum).
+    fn run(&self, share: &RefineShare, backward: bool) -> Result<(Vec<f32>, Vec<f32>, GradientsParams)> {
+        let device = module_device(&self.refiner)?;
+        let mut accum = GradientsAccumulator::<RefinerTraining>::new();
+        let (mut last, mut passes) = (Vec::new(), Vec::new());
+        for ex in &share.examples {
+            let (losses, grads) = refine_step(&self.posenet, &self.refiner, ex, share.iterations, &device)?;
+            if backward {
+                for g in grads {
+                    accum.accumulate(self, g);
+                }
+            }
+            last.push(losses.last().copied().unwrap_or(f32::NAN));
+            passes.push(losses.len() as f32);
+        }
+        Ok((last, passes, accum.grads()))
+    }
+}
+
+impl TrainStep for RefinerTraining {
+    type Input = RefineShare;
+    type Output = ShareOutput;
+
+    fn step(&self, share: RefineShare) -> TrainOutput<ShareOutput> {
+        match self.run(&share, true) {
+            Ok((losses, metrics, grads)) => TrainOutput { grads, item: ShareOutput { index: share.index, losses, metrics, error: None } },
+            Err(e) => TrainOutput { grads: GradientsParams::new(), item: ShareOutput::failed(share.index, e) },
+        }
+    }
+}
+
+impl InferenceStep for RefinerTraining {
+    type Input = RefineShare;
+    type Output = ShareOutput;
+
+    /// The share's last-pass losses (gradients are still computed per pass, then dropped).
+    fn step(&self, share: RefineShare) -> ShareOutput {
+        match self.run(&share, false) {
+            Ok((losses, metrics, _)) => ShareOutput { index: share.index, losses, metrics, error: None },
+            Err(e) => ShareOutput::failed(share.index, e),
+        }
+    }
+}
+
 pub fn train_refiner(config: &RefineTrainConfig, out: &Path, progress: bool) -> Result<TrainState> {
     let mut run = super::RunFolder::open(out, config, &config.init, "refiner.bpk", REFINER, "epoch,step,loss,dis_m,iterations,seconds")?;
     let header = run.header.clone();
-    let device = super::training_device(&config.device)?;
+    let parallel = DataParallel::<RefinerTraining>::new(super::training_devices(&config.device)?)?;
+    let device = parallel.main_device().clone();
     let posenet_bytes = run.bundle()?.section(POSENET).ok_or_else(|| Error::InvalidWeights("init bundle has no PoseNet".into()))?.to_vec();
-    let posenet = weights::load_bytes(PoseNet::new(&header.config.posenet, &device)?, &posenet_bytes)?;
-    let mut refiner = weights::load_bytes(PoseRefineNet::new(&header.config.refiner, &device)?, &run.start_weights()?)?.train();
+    // Frozen: its forward pass records no autodiff graph, and it never gets gradients.
+    let posenet = weights::load_bytes(PoseNet::new(&header.config.posenet, &device)?, &posenet_bytes)?.freeze();
+    let refiner = weights::load_bytes(PoseRefineNet::new(&header.config.refiner, &device)?, &run.start_weights()?)?.train();
+    let mut model = RefinerTraining { refiner, posenet };
     let mut optim = run.optimizer()?;
     let mut data = PoseData::open(&config.data, &config.objects, &header, config.model_points, config.min_visib)?;
     let per_epoch = config.max_items_per_epoch.map_or(data.items.len(), |m| m.min(data.items.len()));
@@ -147,36 +217,35 @@ pub fn train_refiner(config: &RefineTrainConfig, out: &Path, progress: bool) -> 
         order.truncate(per_epoch);
         let mut bar = Progress::new(&format!("refiner epoch {}/{}", run.state.epoch + 1, config.epochs), per_epoch as u64, progress);
         bar.advance(run.state.position as u64);
-        let mut accum = GradientsAccumulator::<PoseRefineNet>::new();
-        let mut in_batch = 0;
+        let mut pending: Vec<PoseExample> = Vec::with_capacity(config.batch);
         while run.state.position < per_epoch {
             let item = order[run.state.position];
             let mut rng = SplitMix64::new(config.seed ^ ((run.state.epoch * per_epoch + run.state.position) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
             run.state.position += 1;
             bar.advance(1);
-            let example = data.example(item, &header, &config.augment, &mut rng)?;
-            if let Some(ex) = example {
-                let (losses, grads) = refine_step(&posenet, &refiner, &ex, config.iterations, &device)?;
-                for g in grads {
-                    accum.accumulate(&refiner, g);
-                }
-                in_batch += 1;
-                let (epoch, steps, seconds) = (run.state.epoch, run.state.steps, run.seconds());
-                let last = losses.last().copied().unwrap_or(f32::NAN);
-                run.log(format_args!("{epoch},{steps},{last:.6},{last:.6},{},{seconds:.1}", losses.len()))?;
-            }
+            pending.extend(data.example(item, &header, &config.augment, &mut rng)?);
             // A step per `batch` crops, and one at the epoch's end for the rest: checkpoints
             // only ever fall between steps, so a resumed run loses no gradient.
-            if in_batch > 0 && (in_batch == config.batch.max(1) || run.state.position == per_epoch) {
-                refiner = optim.step(config.lr, refiner, accum.grads());
-                in_batch = 0;
-                run.state.steps += 1;
-                if run.state.steps % config.checkpoint_every.max(1) == 0 {
-                    run.checkpoint(&weights::save_bytes(&refiner.valid())?, &optim)?;
-                }
+            if pending.is_empty() || (pending.len() < config.batch.max(1) && run.state.position < per_epoch) {
+                continue;
+            }
+            let shares = split_shares(std::mem::take(&mut pending), parallel.devices().len())
+                .into_iter()
+                .enumerate()
+                .map(|(index, examples)| RefineShare { index, examples, iterations: config.iterations })
+                .collect();
+            let (outputs, grads) = parallel.step(&model, shares)?;
+            model = optim.step(config.lr, model, grads);
+            let (epoch, steps, seconds) = (run.state.epoch, run.state.steps, run.seconds());
+            for (last, passes) in outputs.iter().flat_map(|o| o.losses.iter().zip(&o.metrics)) {
+                run.log(format_args!("{epoch},{steps},{last:.6},{last:.6},{passes},{seconds:.1}"))?;
+            }
+            run.state.steps += 1;
+            if run.state.steps % config.checkpoint_every.max(1) == 0 {
+                run.checkpoint(&weights::save_bytes(&model.refiner.valid())?, &optim)?;
             }
         }
-        run.end_epoch(&weights::save_bytes(&refiner.valid())?, &optim)?;
+        run.end_epoch(&weights::save_bytes(&model.refiner.valid())?, &optim)?;
     }
     Ok(run.state)
 }

@@ -15,8 +15,10 @@ use crate::nn::reference::normalize_rgb;
 use crate::preprocess::crop::SplitMix64;
 use crate::weights;
 use burn::module::Module;
+use super::parallel::{DataParallel, ShareOutput, module_device, split_shares};
 use burn::optim::{GradientsAccumulator, GradientsParams};
 use burn::prelude::*;
+use burn::train::{InferenceStep, TrainOutput, TrainStep};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -32,7 +34,8 @@ pub struct SegTrainConfig {
     pub max_items_per_epoch: Option<usize>,
     /// Optimiser steps between checkpoints.
     pub checkpoint_every: usize,
-    /// `flex` (CPU, default), `ndarray`, or a GPU backend of the build (see `training_device`).
+    /// `flex` (CPU, default), `ndarray`, a GPU backend of the build, or several comma-separated
+    /// (data-parallel, see `training_devices`).
     pub device: String,
     pub augment: Augment,
     /// Class balancing exponent `γ`: pixels of class `c` weigh `(median_f / f_c)^γ`, `f_c` the
@@ -96,11 +99,100 @@ pub fn class_balance_weights(labels: &[i64], gamma: f32) -> Vec<f32> {
     labels.iter().map(|l| weight.get(l).copied().unwrap_or(1.0)).collect()
 }
 
+/// One training image at the SegNet's input size: normalised planes `[3, h, w]` and labels.
+#[derive(Debug, Clone)]
+pub struct SegImage {
+    pub planes: Vec<f32>,
+    pub labels: Vec<i64>,
+    /// Per-pixel loss weights (class balancing over the whole batch, see
+    /// [`class_balance_weights`]; all 1 without it).
+    pub weights: Vec<f32>,
+    pub width: usize,
+    pub height: usize,
+}
+
+/// One device's share of a SegNet training step (see [`super::parallel`]).
+pub struct SegShare {
+    /// Position of the share in the batch.
+    pub index: usize,
+    pub images: Vec<SegImage>,
+    /// The sum of the pixel weights over the whole batch: each forward pass's loss is
+    /// `Σ w·(−log p) / weight_total` over its pixels, so the shares' losses (and gradients) add up
+    /// to the batch's weighted mean cross-entropy, however the batch is split.
+    pub weight_total: f32,
+}
+
+impl SegShare {
+    /// Per forward pass (one per image size; datasets with several cameras mix sizes): the
+    /// weighted loss tensor, its value and the pixel error of the argmax labels.
+    fn losses(&self, segnet: &SegNet) -> Result<Vec<(Tensor<1>, f32, f32)>> {
+        let device = module_device(segnet)?;
+        let mut rest: Vec<&SegImage> = self.images.iter().collect();
+        let mut out = Vec::new();
+        while let Some(&&SegImage { width, height, .. }) = rest.first() {
+            let (group, others): (Vec<&SegImage>, Vec<&SegImage>) = rest.into_iter().partition(|i| (i.width, i.height) == (width, height));
+            rest = others;
+            let b = group.len();
+            let planes: Vec<f32> = group.iter().flat_map(|g| g.planes.iter().copied()).collect();
+            let target: Vec<i64> = group.iter().flat_map(|g| g.labels.iter().copied()).collect();
+            let weights: Vec<f32> = group.iter().flat_map(|g| g.weights.iter().copied()).collect();
+            let group_total: f32 = weights.iter().sum();
+            let x = Tensor::from_data(TensorData::new(planes, [b, 3, height, width]), &device);
+            let logits = segnet.forward(x)?;
+            let predicted = SegNet::labels(logits.clone().detach()).into_data().try_into_vec_as::<i64>().map_err(|e| Error::Backend(format!("{e:?}")))?;
+            let error = predicted.iter().zip(&target).filter(|(a, b)| a != b).count() as f32 / target.len().max(1) as f32;
+            let loss = weighted_cross_entropy(logits, &target, &weights) * (group_total / self.weight_total.max(f32::MIN_POSITIVE));
+            let value = loss.clone().into_data().try_to_vec::<f32>().map_err(|e| Error::Backend(format!("{e:?}")))?[0];
+            if !value.is_finite() {
+                return Err(Error::Backend("training diverged: non-finite loss".into()));
+            }
+            out.push((loss, value, error));
+        }
+        Ok(out)
+    }
+}
+
+impl TrainStep for SegNet {
+    type Input = SegShare;
+    type Output = ShareOutput;
+
+    fn step(&self, share: SegShare) -> TrainOutput<ShareOutput> {
+        let run = || -> Result<(Vec<f32>, Vec<f32>, GradientsParams)> {
+            let mut accum = GradientsAccumulator::<SegNet>::new();
+            let (mut values, mut errors) = (Vec::new(), Vec::new());
+            for (loss, value, error) in share.losses(self)? {
+                accum.accumulate(self, GradientsParams::from_grads(loss.backward(), self));
+                values.push(value);
+                errors.push(error);
+            }
+            Ok((values, errors, accum.grads()))
+        };
+        match run() {
+            Ok((losses, metrics, grads)) => TrainOutput { grads, item: ShareOutput { index: share.index, losses, metrics, error: None } },
+            Err(e) => TrainOutput { grads: GradientsParams::new(), item: ShareOutput::failed(share.index, e) },
+        }
+    }
+}
+
+impl InferenceStep for SegNet {
+    type Input = SegShare;
+    type Output = ShareOutput;
+
+    /// The share's weighted losses and pixel errors without gradients.
+    fn step(&self, share: SegShare) -> ShareOutput {
+        match share.losses(self) {
+            Ok(l) => ShareOutput { index: share.index, losses: l.iter().map(|x| x.1).collect(), metrics: l.iter().map(|x| x.2).collect(), error: None },
+            Err(e) => ShareOutput::failed(share.index, e),
+        }
+    }
+}
+
 pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Result<TrainState> {
     let mut run = super::RunFolder::open(out, config, &config.init, "segnet.bpk", SEGNET, "epoch,step,loss,pixel_error,lr,seconds")?;
     let header = run.header.clone();
     let factor = header.segmentation_downscale.max(1);
-    let device = super::training_device(&config.device)?;
+    let parallel = DataParallel::<SegNet>::new(super::training_devices(&config.device)?)?;
+    let device = parallel.main_device().clone();
     let mut segnet = weights::load_bytes(SegNet::new(&header.config.segnet, &device)?, &run.start_weights()?)?.train();
     let mut optim = run.optimizer()?;
     // Label value (object id in the images) → SegNet class.
@@ -127,7 +219,7 @@ pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Resu
         let mut bar = Progress::new(&format!("segnet epoch {}/{}", run.state.epoch + 1, config.epochs), per_epoch as u64, progress);
         bar.advance(run.state.position as u64);
         // Images of one batch (all the same padded size go through one forward pass).
-        let mut pending: Vec<(Vec<f32>, Vec<i64>, usize, usize)> = Vec::new();
+        let mut pending: Vec<SegImage> = Vec::new();
         while run.state.position < per_epoch {
             let (s, image_id) = order[run.state.position];
             let mut rng = SplitMix64::new(config.seed ^ ((run.state.epoch * per_epoch + run.state.position) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
@@ -142,39 +234,28 @@ pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Resu
                     jitter_colours(&mut rgb, &config.augment, &mut rng);
                     let (rgb, labels, pw, ph) = segnet_input(&rgb, &labels, w, h, factor);
                     let planes = normalize_rgb(&rgb, pw * ph).ok_or_else(|| Error::SizeMismatch("image".into()))?;
-                    pending.push((planes, labels.iter().map(|&l| l as i64).collect(), pw, ph));
+                    pending.push(SegImage { planes, labels: labels.iter().map(|&l| l as i64).collect(), weights: Vec::new(), width: pw, height: ph });
                 }
             }
             if pending.is_empty() || (pending.len() < config.batch.max(1) && run.state.position < per_epoch) {
                 continue;
             }
-            // Mixed sizes (datasets with several cameras): one pass per size, gradients added.
-            let mut accum = GradientsAccumulator::<SegNet>::new();
-            let (mut values, mut errors) = (Vec::new(), Vec::new());
-            let total = pending.len();
-            while let Some(&(_, _, pw, ph)) = pending.first() {
-                let (group, rest): (Vec<_>, Vec<_>) = pending.into_iter().partition(|p| (p.2, p.3) == (pw, ph));
-                pending = rest;
-                let b = group.len();
-                let planes: Vec<f32> = group.iter().flat_map(|g| g.0.iter().copied()).collect();
-                let target: Vec<i64> = group.iter().flat_map(|g| g.1.iter().copied()).collect();
-                let x = Tensor::from_data(TensorData::new(planes, [b, 3, ph, pw]), &device);
-                let logits = segnet.forward(x)?;
-                let predicted = SegNet::labels(logits.clone().detach()).into_data().try_into_vec_as::<i64>().map_err(|e| Error::Backend(format!("{e:?}")))?;
-                errors.push(predicted.iter().zip(&target).filter(|(a, b)| a != b).count() as f64 / target.len().max(1) as f64);
-                let loss = if config.class_balance > 0.0 {
-                    weighted_cross_entropy(logits, &target, &class_balance_weights(&target, config.class_balance))
-                } else {
-                    cross_entropy(logits, &target)
-                } * (b as f32 / total as f32);
-                let value = loss.clone().into_data().try_to_vec::<f32>().map_err(|e| Error::Backend(format!("{e:?}")))?[0];
-                if !value.is_finite() {
-                    return Err(Error::Backend("training diverged: non-finite loss".into()));
-                }
-                values.push(value);
-                accum.accumulate(&segnet, GradientsParams::from_grads(loss.backward(), &segnet));
+            // Class balancing from the whole batch's label frequencies, before it is split.
+            let all_labels: Vec<i64> = pending.iter().flat_map(|i| i.labels.iter().copied()).collect();
+            let mut weights = class_balance_weights(&all_labels, config.class_balance.max(0.0)).into_iter();
+            for image in &mut pending {
+                image.weights = weights.by_ref().take(image.labels.len()).collect();
             }
-            segnet = optim.step(config.lr, segnet, accum.grads());
+            let weight_total: f32 = pending.iter().flat_map(|i| i.weights.iter()).sum();
+            let shares = split_shares(std::mem::take(&mut pending), parallel.devices().len())
+                .into_iter()
+                .enumerate()
+                .map(|(index, images)| SegShare { index, images, weight_total })
+                .collect();
+            let (outputs, grads) = parallel.step(&segnet, shares)?;
+            segnet = optim.step(config.lr, segnet, grads);
+            let values: Vec<f32> = outputs.iter().flat_map(|o| o.losses.iter().copied()).collect();
+            let errors: Vec<f64> = outputs.iter().flat_map(|o| o.metrics.iter().map(|&e| e as f64)).collect();
             run.state.steps += 1;
             let value: f32 = values.iter().sum();
             let err = errors.iter().sum::<f64>() / errors.len().max(1) as f64;
