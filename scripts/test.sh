@@ -19,6 +19,9 @@ echo "== native tests"
 # Benchmarks are built (so they keep compiling) but never run as tests.
 cargo build --release --benches
 cargo test --release --lib --bins --tests
+# The GPU training backend (burn-wgpu on Vulkan) keeps compiling. (`cuda` is not checked: its
+# build script downloads LLVM, see the README.)
+cargo check --release --lib --features vulkan
 
 echo "== wasm32 library build (the browser SDK's binary)"
 cargo build --release --target wasm32-unknown-unknown --lib
