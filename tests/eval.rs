@@ -10,15 +10,11 @@ use maskedfusion::nn::{NetConfig, PoseNet, PoseRefineNet};
 use maskedfusion::pipeline::Estimator;
 use maskedfusion::{cli, weights};
 use std::collections::BTreeMap;
-use std::path::PathBuf;
 
+mod common;
 mod data_common;
 
-fn shared() -> PathBuf {
-    let dir = std::env::var("MF_SHARED").map(PathBuf::from).unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared"));
-    assert!(dir.join("data/lmo-dev").is_dir(), "shared data not found at {} (set MF_SHARED)", dir.display());
-    dir
-}
+use common::shared_dir as shared;
 
 fn lite_estimator() -> Estimator {
     let objects = shared().join("objects/lm");

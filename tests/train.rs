@@ -12,14 +12,10 @@ use maskedfusion::preprocess::crop::SplitMix64;
 use maskedfusion::train::examples::{Augment, pose_example};
 use maskedfusion::train::pose::{PoseTrainConfig, pose_batch_step, pose_step, train_posenet};
 use maskedfusion::{cli, weights};
-use std::path::PathBuf;
 
-fn shared() -> PathBuf {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let dir = std::env::var("MF_SHARED").map(PathBuf::from).unwrap_or_else(|_| root.join("../shared"));
-    assert!(dir.join("data/lmo-dev").is_dir(), "shared data not found at {} (set MF_SHARED)", dir.display());
-    dir
-}
+mod common;
+
+use common::shared_dir as shared;
 
 fn init_bundle(path: &std::path::Path) -> Vec<u8> {
     let objects = shared().join("objects/lm");

@@ -8,48 +8,23 @@
 
 use burn::optim::GradientsParams;
 use burn::prelude::*;
-use maskedfusion::bundle::{Bundle, BundleBuilder, POSENET, REFINER, SEGNET};
+use maskedfusion::bundle::{Bundle, POSENET, REFINER, SEGNET};
 use maskedfusion::data::bop::BopScene;
-use maskedfusion::nn::{NetConfig, PoseNet, PoseRefineNet, SegNet};
+use maskedfusion::nn::{PoseNet, PoseRefineNet, SegNet};
 use maskedfusion::preprocess::crop::SplitMix64;
 use maskedfusion::train::examples::{Augment, PoseExample, pose_example};
 use maskedfusion::train::parallel::{DataParallel, split_shares};
 use maskedfusion::train::pose::{PoseShare, PoseTrainConfig, train_posenet};
 use maskedfusion::train::refine::{RefineShare, RefinerTraining};
 use maskedfusion::train::seg::{SegImage, SegShare, class_balance_weights};
-use maskedfusion::{cli, weights};
-use std::path::PathBuf;
+use maskedfusion::weights;
 
-fn shared() -> PathBuf {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let dir = std::env::var("MF_SHARED").map(PathBuf::from).unwrap_or_else(|_| root.join("../shared"));
-    assert!(dir.join("data/lmo-dev").is_dir(), "shared data not found at {} (set MF_SHARED)", dir.display());
-    dir
-}
+mod common;
 
-/// An untrained lite bundle for the LM objects, with all three networks (random weights).
-fn bundle_bytes() -> Vec<u8> {
-    let objects = shared().join("objects/lm");
-    let classes = cli::bop_classes(&objects).unwrap();
-    let mut config = NetConfig::lite();
-    config.posenet.num_objects = classes.len();
-    config.refiner.num_objects = classes.len();
-    let d = Device::flex();
-    let n = config.posenet.num_points;
-    let bytes = BundleBuilder::new(config.clone(), classes, n, "test")
-        .section(POSENET, &weights::save_bytes(&PoseNet::new(&config.posenet, &d).unwrap()).unwrap())
-        .unwrap()
-        .section(REFINER, &weights::save_bytes(&PoseRefineNet::new(&config.refiner, &d).unwrap()).unwrap())
-        .unwrap()
-        .section(SEGNET, &weights::save_bytes(&SegNet::new(&config.segnet, &d).unwrap()).unwrap())
-        .unwrap()
-        .to_bytes()
-        .unwrap();
-    bytes
-}
+use common::shared_dir as shared;
 
 fn bundle() -> Bundle {
-    Bundle::from_bytes(&bundle_bytes()).unwrap()
+    Bundle::from_bytes(&common::init_bundle()).unwrap()
 }
 
 fn flex() -> Device {
@@ -272,7 +247,7 @@ fn a_run_trains_on_two_devices() {
     let cfg = RenderConfig { scenes: 1, images_per_scene: 1, seed: 5, objects_per_image: (4, 4), ..RenderConfig::default() };
     render_dataset(&models, Some(&objects), None, &dir.join("data"), &cfg, false).unwrap();
     let init = dir.join("init.mfb");
-    let init_bytes = bundle_bytes();
+    let init_bytes = common::init_bundle();
     std::fs::write(&init, &init_bytes).unwrap();
     let config = PoseTrainConfig {
         data: vec![dir.join("data/train_synt")],

@@ -20,7 +20,7 @@ use burn::data::dataset::DatasetError;
 use burn::optim::{GradientsAccumulator, GradientsParams};
 use burn::prelude::*;
 use burn::train::train::MultiDevicesTrainStep;
-use burn::train::{ItemLazy, LearnerModel, TrainStep};
+use burn::train::{ItemLazy, LearnerModel, TrainOutput, TrainStep};
 
 /// What one device's share of a step reports: its position in the batch, per-item values for the
 /// log (loss and a metric, e.g. the distance of the most confident point), or the error that
@@ -41,6 +41,26 @@ impl ShareOutput {
     /// The output of a share that failed with `error`.
     pub fn failed(index: usize, error: Error) -> Self {
         Self { index, error: Some(error.to_string()), ..Self::default() }
+    }
+}
+
+/// A share's per-item losses and metrics, with its gradients when it trained.
+pub type ShareResult<G> = Result<(Vec<f32>, Vec<f32>, G)>;
+
+/// burn's train-step output for a share: its gradients and values, or, when it failed, no
+/// gradients and the error (which [`DataParallel::step`] reports).
+pub fn train_output(index: usize, result: ShareResult<GradientsParams>) -> TrainOutput<ShareOutput> {
+    match result {
+        Ok((losses, metrics, grads)) => TrainOutput { grads, item: ShareOutput { index, losses, metrics, error: None } },
+        Err(e) => TrainOutput { grads: GradientsParams::new(), item: ShareOutput::failed(index, e) },
+    }
+}
+
+/// The inference-step counterpart of [`train_output`].
+pub fn inference_output(index: usize, result: ShareResult<()>) -> ShareOutput {
+    match result {
+        Ok((losses, metrics, ())) => ShareOutput { index, losses, metrics, error: None },
+        Err(e) => ShareOutput::failed(index, e),
     }
 }
 

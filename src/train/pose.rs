@@ -17,7 +17,7 @@ use crate::nn::PoseNet;
 use crate::preprocess::crop::SplitMix64;
 use crate::weights;
 use burn::module::Module;
-use super::parallel::{DataParallel, ShareOutput, module_device, split_shares};
+use super::parallel::{DataParallel, ShareOutput, ShareResult, inference_output, module_device, split_shares, train_output};
 use burn::optim::GradientsParams;
 use burn::prelude::*;
 use burn::train::{InferenceStep, TrainOutput, TrainStep};
@@ -318,15 +318,12 @@ impl TrainStep for PoseNet {
     type Output = ShareOutput;
 
     fn step(&self, share: PoseShare) -> TrainOutput<ShareOutput> {
-        let run = || -> Result<(Vec<f32>, Vec<f32>, GradientsParams)> {
+        let run = || -> ShareResult<GradientsParams> {
             let device = module_device(self)?;
             let (total, losses, distances) = pose_examples_forward(self, &share.examples, share.w, &device)?;
             Ok((losses, distances, GradientsParams::from_grads((total * share.fraction).backward(), self)))
         };
-        match run() {
-            Ok((losses, metrics, grads)) => TrainOutput { grads, item: ShareOutput { index: share.index, losses, metrics, error: None } },
-            Err(e) => TrainOutput { grads: GradientsParams::new(), item: ShareOutput::failed(share.index, e) },
-        }
+        train_output(share.index, run())
     }
 }
 
@@ -336,15 +333,12 @@ impl InferenceStep for PoseNet {
 
     /// The share's losses and distances without gradients.
     fn step(&self, share: PoseShare) -> ShareOutput {
-        let run = || -> Result<(Vec<f32>, Vec<f32>)> {
+        let run = || -> ShareResult<()> {
             let device = module_device(self)?;
             let (_, losses, distances) = pose_examples_forward(self, &share.examples, share.w, &device)?;
-            Ok((losses, distances))
+            Ok((losses, distances, ()))
         };
-        match run() {
-            Ok((losses, metrics)) => ShareOutput { index: share.index, losses, metrics, error: None },
-            Err(e) => ShareOutput::failed(share.index, e),
-        }
+        inference_output(share.index, run())
     }
 }
 

@@ -15,7 +15,7 @@ use crate::pose::{quaternion_from_matrix, quaternion_matrix};
 use crate::preprocess::crop::SplitMix64;
 use crate::weights;
 use burn::module::Module;
-use super::parallel::{DataParallel, ShareOutput, module_device, split_shares};
+use super::parallel::{DataParallel, ShareOutput, ShareResult, inference_output, module_device, split_shares, train_output};
 use burn::optim::{GradientsAccumulator, GradientsParams};
 use burn::prelude::*;
 use burn::train::{InferenceStep, TrainOutput, TrainStep};
@@ -156,7 +156,7 @@ pub struct RefineShare {
 impl RefinerTraining {
     /// Runs the share; with `backward`, also the summed gradients of every pass of every example
     /// (DenseFusion's refiner training sums them, so any split of a batch gives the same sum).
-    fn run(&self, share: &RefineShare, backward: bool) -> Result<(Vec<f32>, Vec<f32>, GradientsParams)> {
+    fn run(&self, share: &RefineShare, backward: bool) -> ShareResult<GradientsParams> {
         let device = module_device(&self.refiner)?;
         let mut accum = GradientsAccumulator::<RefinerTraining>::new();
         let (mut last, mut passes) = (Vec::new(), Vec::new());
@@ -179,10 +179,7 @@ impl TrainStep for RefinerTraining {
     type Output = ShareOutput;
 
     fn step(&self, share: RefineShare) -> TrainOutput<ShareOutput> {
-        match self.run(&share, true) {
-            Ok((losses, metrics, grads)) => TrainOutput { grads, item: ShareOutput { index: share.index, losses, metrics, error: None } },
-            Err(e) => TrainOutput { grads: GradientsParams::new(), item: ShareOutput::failed(share.index, e) },
-        }
+        train_output(share.index, self.run(&share, true))
     }
 }
 
@@ -192,10 +189,7 @@ impl InferenceStep for RefinerTraining {
 
     /// The share's last-pass losses (gradients are still computed per pass, then dropped).
     fn step(&self, share: RefineShare) -> ShareOutput {
-        match self.run(&share, false) {
-            Ok((losses, metrics, _)) => ShareOutput { index: share.index, losses, metrics, error: None },
-            Err(e) => ShareOutput::failed(share.index, e),
-        }
+        inference_output(share.index, self.run(&share, false).map(|(l, m, _)| (l, m, ())))
     }
 }
 

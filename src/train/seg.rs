@@ -15,7 +15,7 @@ use crate::nn::reference::normalize_rgb;
 use crate::preprocess::crop::SplitMix64;
 use crate::weights;
 use burn::module::Module;
-use super::parallel::{DataParallel, ShareOutput, module_device, split_shares};
+use super::parallel::{DataParallel, ShareOutput, ShareResult, inference_output, module_device, split_shares, train_output};
 use burn::optim::{GradientsAccumulator, GradientsParams};
 use burn::prelude::*;
 use burn::train::{InferenceStep, TrainOutput, TrainStep};
@@ -157,7 +157,7 @@ impl TrainStep for SegNet {
     type Output = ShareOutput;
 
     fn step(&self, share: SegShare) -> TrainOutput<ShareOutput> {
-        let run = || -> Result<(Vec<f32>, Vec<f32>, GradientsParams)> {
+        let run = || -> ShareResult<GradientsParams> {
             let mut accum = GradientsAccumulator::<SegNet>::new();
             let (mut values, mut errors) = (Vec::new(), Vec::new());
             for (loss, value, error) in share.losses(self)? {
@@ -167,10 +167,7 @@ impl TrainStep for SegNet {
             }
             Ok((values, errors, accum.grads()))
         };
-        match run() {
-            Ok((losses, metrics, grads)) => TrainOutput { grads, item: ShareOutput { index: share.index, losses, metrics, error: None } },
-            Err(e) => TrainOutput { grads: GradientsParams::new(), item: ShareOutput::failed(share.index, e) },
-        }
+        train_output(share.index, run())
     }
 }
 
@@ -180,10 +177,8 @@ impl InferenceStep for SegNet {
 
     /// The share's weighted losses and pixel errors without gradients.
     fn step(&self, share: SegShare) -> ShareOutput {
-        match share.losses(self) {
-            Ok(l) => ShareOutput { index: share.index, losses: l.iter().map(|x| x.1).collect(), metrics: l.iter().map(|x| x.2).collect(), error: None },
-            Err(e) => ShareOutput::failed(share.index, e),
-        }
+        let result = share.losses(self).map(|l| (l.iter().map(|x| x.1).collect(), l.iter().map(|x| x.2).collect(), ()));
+        inference_output(share.index, result)
     }
 }
 

@@ -29,6 +29,14 @@ pub fn read_fixture(name: &str) -> Vec<u8> {
     std::fs::read(&path).unwrap_or_else(|e| panic!("cannot read fixture {}: {e}", path.display()))
 }
 
+/// The shared data folder (`MF_SHARED`, else `../shared`): it must hold `data/lmo-dev`; a missing
+/// folder fails the test loudly.
+pub fn shared_dir() -> PathBuf {
+    let dir = std::env::var("MF_SHARED").map(PathBuf::from).unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared"));
+    assert!(dir.join("data/lmo-dev").is_dir(), "shared data not found at {} (set MF_SHARED)", dir.display());
+    dir
+}
+
 /// Max absolute difference of two equally long slices.
 pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len(), "length mismatch");
