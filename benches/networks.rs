@@ -1,14 +1,16 @@
 //! Forward-pass timings of the reference networks on the CPU backends (a benchmark, not a test):
-//! `cargo bench --bench networks [-- ndarray|flex] [--runs N] [--lite-only] [--crop HxW] [--seg HxW]`.
+//! `cargo bench --bench networks [-- ndarray|flex|flex-burn-conv] [--runs N] [--lite-only] [--crop HxW] [--seg HxW]`.
 //! Same passes as the reference's `timings.json` (PyTorch 2.15 CPU, 2 threads): MaskedFusion
 //! PoseNet on a 120×160 crop, the full estimate (PoseNet + 4 refiner iterations), SegNet on
 //! 480×640; plus the lite preset, which the browser runs. `--crop` / `--seg` change the PoseNet
 //! crop and the SegNet input size (`tests/web_bench.rs` times the lite preset at 240×320 in the
-//! browser). Prints the median of N runs after 2 warm-ups, as JSON lines.
+//! browser). Prints the median of N runs after 2 warm-ups, as JSON lines. `flex` runs the 3×3
+//! convolutions through `nn::winograd` (as the pipeline does), `flex-burn-conv` through burn-flex's
+//! own convolution.
 
 use burn::prelude::*;
 use maskedfusion::nn::estimate::{EstimateInput, Refinement, estimate, image_tensor};
-use maskedfusion::nn::{NetConfig, PoseNet, PoseRefineNet, SegNet};
+use maskedfusion::nn::{NetConfig, PoseNet, PoseRefineNet, SegNet, winograd};
 use std::time::Instant;
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -49,16 +51,19 @@ fn bench(preset: &str, config: &NetConfig, backend: &str, device: &Device, runs:
         choose: &choose,
         obj: 0,
     };
+    // As the pipeline's `Estimator` does: one Winograd filter cache for the (fixed) networks.
+    let cache = winograd::WeightCache::new();
     let posenet_ms = time(runs, || {
-        estimate(&posenet, None, &input()).unwrap();
+        winograd::with_cache(&cache, || estimate(&posenet, None, &input()).unwrap());
     });
     let full_ms = time(runs, || {
-        estimate(&posenet, Some(Refinement { refiner: &refiner, iterations: 4 }), &input()).unwrap();
+        let refinement = Some(Refinement { refiner: &refiner, iterations: 4 });
+        winograd::with_cache(&cache, || estimate(&posenet, refinement, &input()).unwrap());
     });
     let seg_in: Vec<f32> = (0..3 * sh * sw).map(|i| ((i * 13) % 255) as f32 - 100.0).collect();
     let seg_ms = time(runs.min(3), || {
         let x = image_tensor(seg_in.clone(), 3, sh, sw, device).unwrap();
-        let _ = SegNet::labels(segnet.forward(x).unwrap()).into_data();
+        let _ = winograd::with_cache(&cache, || SegNet::labels(segnet.forward(x).unwrap()).into_data());
     });
     println!(
         "{{\"preset\":\"{preset}\",\"backend\":\"{backend}\",\"posenet_{h}x{w}_ms\":{posenet_ms:.1},\"full_estimate_ms\":{full_ms:.1},\"segnet_{sh}x{sw}_ms\":{seg_ms:.1}}}"
@@ -68,7 +73,8 @@ fn bench(preset: &str, config: &NetConfig, backend: &str, device: &Device, runs:
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let runs = args.iter().position(|a| a == "--runs").and_then(|i| args.get(i + 1)).and_then(|s| s.parse().ok()).unwrap_or(10);
-    let only: Vec<&str> = args.iter().map(String::as_str).filter(|a| ["ndarray", "flex"].contains(a)).collect();
+    let only: Vec<&str> =
+        args.iter().map(String::as_str).filter(|a| ["ndarray", "flex", "flex-burn-conv"].contains(a)).collect();
     let presets = args.iter().any(|a| a == "--lite-only");
     let size = |flag: &str, default: [usize; 2]| {
         let Some(v) = args.iter().position(|a| a == flag).and_then(|i| args.get(i + 1)) else { return default };
@@ -80,11 +86,17 @@ fn main() {
     };
     let (crop, seg) = (size("--crop", [120, 160]), size("--seg", [480, 640]));
     #[allow(deprecated)]
-    let backends = [("flex", Device::flex()), ("ndarray", Device::ndarray())];
-    for (name, device) in backends {
+    let backends = [
+        ("flex", Device::flex(), winograd::Mode::Auto),
+        // burn-flex's own 3×3 convolutions instead of `nn::winograd` (the comparison).
+        ("flex-burn-conv", Device::flex(), winograd::Mode::Off),
+        ("ndarray", Device::ndarray(), winograd::Mode::Auto),
+    ];
+    for (name, device, mode) in backends {
         if !only.is_empty() && !only.contains(&name) {
             continue;
         }
+        winograd::set_mode(mode);
         if !presets {
             bench("reference", &NetConfig::reference(), name, &device, runs, crop, seg);
         }

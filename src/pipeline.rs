@@ -22,6 +22,7 @@ use crate::nn::posenet::CNN_STRIDE;
 use crate::nn::reference::{mask_planes, normalize_rgb};
 use crate::nn::config::PoseNetConfig;
 use crate::nn::{NetConfig, PoseNet, PoseRefineNet, SegNet};
+use crate::nn::winograd::{Scoped, WeightCache};
 use crate::pose::{Pose, quaternion_matrix};
 use crate::preprocess::crop::SplitMix64;
 use crate::preprocess::{self, BBox, DepthConvention, Mask};
@@ -29,6 +30,7 @@ use crate::weights;
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::future::Future;
+use std::sync::Arc;
 
 /// One object's mask, full frame size. `class` indexes the bundle's class table.
 #[derive(Debug, Clone, PartialEq)]
@@ -138,6 +140,8 @@ pub struct Estimator {
     posenet: PoseNet,
     refiner: Option<PoseRefineNet>,
     segmentation_downscale: usize,
+    /// Winograd-domain filters of these (never modified) networks, built on first use.
+    convs: Arc<WeightCache>,
 }
 
 impl Estimator {
@@ -167,6 +171,7 @@ impl Estimator {
             posenet,
             refiner,
             segmentation_downscale: h.segmentation_downscale.max(1),
+            convs: WeightCache::new(),
         })
     }
 
@@ -183,7 +188,8 @@ impl Estimator {
         if classes.len() != posenet.num_objects || num_points == 0 {
             return Err(Error::InvalidArgument("class table and PoseNet disagree, or no points".into()));
         }
-        Ok(Self { device, config, classes, num_points, segnet, posenet, refiner, segmentation_downscale: 1 })
+        let convs = WeightCache::new();
+        Ok(Self { device, config, classes, num_points, segnet, posenet, refiner, segmentation_downscale: 1, convs })
     }
 
     pub fn classes(&self) -> &[ClassInfo] {
@@ -212,6 +218,10 @@ impl Estimator {
 
     /// Estimates the poses of every object `segmenter` finds in `frame`.
     pub async fn estimate_poses<S: Segmenter>(&self, frame: &RgbdFrame, segmenter: &S, options: &EstimateOptions) -> Result<FrameResult> {
+        Scoped::new(self.convs.clone(), self.estimate_poses_unscoped(frame, segmenter, options)).await
+    }
+
+    async fn estimate_poses_unscoped<S: Segmenter>(&self, frame: &RgbdFrame, segmenter: &S, options: &EstimateOptions) -> Result<FrameResult> {
         options.validate()?;
         if let Some(unknown) = options.classes.iter().flatten().find(|id| !self.classes.iter().any(|c| c.obj_id == **id)) {
             return Err(Error::InvalidArgument(format!(

@@ -36,6 +36,7 @@ fn full_estimate_matches_reference() {
     let refined = case.f32("poses_refined");
     let iterations = refined.shape[0];
     for (backend, device) in devices() {
+        let _conv = conv_path(backend);
         let posenet = posenet_from_state_dict(posenet_dict.clone(), &config.posenet, &device).expect("posenet");
         let refiner = refiner_from_state_dict(refiner_dict.clone(), &config.refiner, &device).expect("refiner");
         let input = EstimateInput {
@@ -101,6 +102,7 @@ fn wrap_padded_duplicates_resolve_to_the_first_point() {
     let wrapped_choose: Vec<i64> = (0..n).map(|i| choose.data[i % unique]).collect();
     let wrapped_points: Vec<f32> = (0..n).flat_map(|i| points.data[3 * (i % unique)..3 * (i % unique) + 3].to_vec()).collect();
     for (backend, device) in devices() {
+        let _conv = conv_path(backend);
         let posenet = posenet_from_state_dict(dict.clone(), &config.posenet, &device).expect("posenet");
         let input = EstimateInput {
             image: tensor::<4>(&case.f32("img"), &device),

@@ -21,6 +21,7 @@ fn run_case(case_name: &str, checkpoint: &str, config_of: impl Fn(&NetConfig) ->
     let obj = case.i64("obj");
     let n = points.shape[1];
     for (backend, device) in devices() {
+        let _conv = conv_path(backend);
         let net = posenet_from_state_dict(dict.clone(), &config.posenet, &device).expect("import");
         let mask = net.uses_mask().then(|| tensor::<4>(&case.f32("mask"), &device));
         let run = |net: &PoseNet| {

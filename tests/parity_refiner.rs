@@ -16,6 +16,7 @@ fn refiner_matches_reference() {
     let emb = case.f32("emb");
     let obj = case.i64("obj");
     for (backend, device) in devices() {
+        let _conv = conv_path(backend);
         let net = refiner_from_state_dict(dict.clone(), &config.refiner, &device).expect("import");
         let out = net
             .forward(tensor::<3>(&points, &device), tensor::<3>(&emb, &device), int_tensor(&obj, [1], &device))

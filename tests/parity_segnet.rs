@@ -19,6 +19,7 @@ fn segnet_matches_reference() {
     let labels = case.i64("labels");
     let margin = case.f32("label_margin");
     for (backend, device) in devices() {
+        let _conv = conv_path(backend);
         let net = segnet_from_state_dict(dict.clone(), &config.segnet, &device).expect("import");
         let start = std::time::Instant::now();
         let logits = net.forward(tensor::<4>(&input, &device)).expect("forward");

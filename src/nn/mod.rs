@@ -23,6 +23,7 @@ pub mod reference;
 pub mod refiner;
 pub mod resnet;
 pub mod segnet;
+pub mod winograd;
 
 pub use config::{CnnConfig, MaskEncoder, NetConfig, PoseNetConfig, RefinerConfig, SegNetConfig};
 pub use estimate::{Estimate, EstimateInput, QuatPose, RefineStep, Refinement, estimate, estimate_async, image_tensor};

@@ -5,7 +5,8 @@
 //! interpolation matrices applied with `matmul` (`Rows · X · Colsᵀ`): the weights are
 //! computed on the host with PyTorch's formulas, so no backend kernel's edge conventions leak in.
 
-use burn::nn::conv::Conv1d;
+use burn::nn::PaddingConfig2d;
+use burn::nn::conv::{Conv1d, Conv2d};
 use burn::prelude::*;
 use burn::tensor::IndexingUpdateOp;
 use burn::tensor::ops::MaxPoolOptions;
@@ -147,6 +148,76 @@ pub fn max_unpool2x2(values: Tensor<4>, indices: Tensor<4, Int>) -> Tensor<4> {
     values.clone().zeros_like().mask_where(hit, values)
 }
 
+/// `conv.forward(x)`, through [`crate::nn::winograd`] where that applies: a 3×3, stride-1,
+/// ungrouped f32 convolution with explicit (or no) padding, on burn-flex without autodiff, with
+/// Winograd enabled ([`crate::nn::winograd::set_mode`]). Everything else (training, ndarray,
+/// WebGPU, other kernels) is burn's own convolution.
+pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    conv2d_capped(conv, x, crate::nn::winograd::Tile::F4)
+}
+
+/// [`conv2d`] with Winograd tiles no larger than `max` (F2's rounding error is a few times
+/// smaller than F4's: layers fed with large activations, such as SegNet's 0–255 pixels, use it).
+pub fn conv2d_capped(conv: &Conv2d, x: Tensor<4>, max: crate::nn::winograd::Tile) -> Tensor<4> {
+    match winograd_conv2d(conv, &x, max) {
+        Some(y) => y,
+        None => conv.forward(x),
+    }
+}
+
+fn winograd_conv2d(
+    conv: &Conv2d,
+    x: &Tensor<4>,
+    max: crate::nn::winograd::Tile,
+) -> Option<Tensor<4>> {
+    use crate::nn::winograd::{self, Conv3x3, Filters};
+    let mode = winograd::mode();
+    if mode == winograd::Mode::Off {
+        return None;
+    }
+    let device = x.device();
+    if device != Device::flex() || device.is_autodiff() || x.dtype() != burn::tensor::DType::F32 {
+        return None;
+    }
+    if conv.kernel_size != [3, 3] || conv.stride != [1, 1] || conv.groups != 1 {
+        return None;
+    }
+    let padding = match conv.padding {
+        PaddingConfig2d::Explicit(top, left, bottom, right) => [top, left, bottom, right],
+        PaddingConfig2d::Valid => [0; 4],
+        PaddingConfig2d::Same => return None,
+    };
+    let geometry = Conv3x3 {
+        padding,
+        dilation: conv.dilation,
+    };
+    let [k, c, _, _] = conv.weight.dims();
+    let shape = x.dims();
+    if shape[1] != c {
+        return None;
+    }
+    let [oh, ow] = geometry.output_size(shape[2], shape[3])?;
+    let tile = match mode {
+        winograd::Mode::Always(tile) => tile,
+        _ => winograd::choose(c, k, shape[0] * oh * ow, conv.dilation, max)?,
+    };
+    let make = || {
+        let w = conv.weight.val().into_data().try_into_vec::<f32>().ok()?;
+        Filters::new(&w, k, c, tile)
+    };
+    let filters = match winograd::active_cache() {
+        Some(cache) => cache.get_or_insert((conv.weight.id.val(), [k, c], tile), make)?,
+        None => std::sync::Arc::new(make()?),
+    };
+    let bias = match &conv.bias {
+        Some(b) => Some(b.val().into_data().try_into_vec::<f32>().ok()?),
+        None => None,
+    };
+    let data = x.clone().into_data().try_into_vec::<f32>().ok()?;
+    let (y, out) = winograd::conv3x3(&data, shape, &filters, bias.as_deref(), geometry)?;
+    Some(Tensor::from_data(TensorData::new(y, out), &device))
+}
+
 /// Whether `device` runs on one of burn's CPU backends.
 #[allow(deprecated)] // Device::ndarray: deprecated upstream, still a supported fallback here.
 fn is_cpu(device: &Device) -> bool {
@@ -156,6 +227,73 @@ fn is_cpu(device: &Device) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn winograd_conv2d_matches_burn_and_caches_its_filters() {
+        use crate::nn::winograd::{self, Mode, ModeGuard, WeightCache};
+        use burn::nn::conv::Conv2dConfig;
+        let device = Device::flex();
+        // A dilated layer (F2), an undilated one with bias (F4), and a wide one over many pixels,
+        // which Auto leaves to burn-flex.
+        let cases = [
+            (32, 48, 2, 12, 17, false),
+            (24, 40, 1, 13, 9, true),
+            (16, 16, 1, 120, 100, false),
+        ];
+        for (c, k, d, h, w, bias) in cases {
+            let conv = Conv2dConfig::new([c, k], [3, 3])
+                .with_dilation([d, d])
+                .with_padding(PaddingConfig2d::Explicit(d, d, d, d))
+                .with_bias(bias)
+                .init(&device);
+            let x = Tensor::<4>::random(
+                [2, c, h, w],
+                burn::tensor::Distribution::Uniform(-1.0, 1.0),
+                &device,
+            );
+            let want = conv
+                .forward(x.clone())
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap();
+            let cache = WeightCache::new();
+            let _auto = ModeGuard::new(Mode::Auto);
+            for _ in 0..2 {
+                let got = winograd::with_cache(&cache, || conv2d(&conv, x.clone()))
+                    .into_data()
+                    .try_to_vec::<f32>()
+                    .unwrap();
+                let worst = got
+                    .iter()
+                    .zip(&want)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0f32, f32::max);
+                assert!(worst < 1e-4, "c {c} k {k} d {d}: {worst}");
+            }
+            let expect_cached =
+                winograd::choose(c, k, 2 * h * w, [d, d], winograd::Tile::F4).is_some();
+            assert_eq!(
+                cache.len(),
+                usize::from(expect_cached),
+                "c {c} k {k}: filters transformed once, when used"
+            );
+        }
+        // Autodiff tensors keep burn's convolution (the Winograd path has no backward).
+        let ad = Device::flex().autodiff();
+        let conv = Conv2dConfig::new([8, 8], [3, 3])
+            .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+            .init(&ad);
+        let x = Tensor::<4>::random(
+            [1, 8, 6, 6],
+            burn::tensor::Distribution::Uniform(-1.0, 1.0),
+            &ad,
+        )
+        .require_grad();
+        let cache = WeightCache::new();
+        let y = winograd::with_cache(&cache, || conv2d(&conv, x.clone()));
+        let grads = y.sum().backward();
+        assert!(x.grad(&grads).is_some() && cache.is_empty());
+    }
 
     #[test]
     fn adaptive_bins_follow_pytorch() {

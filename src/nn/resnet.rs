@@ -12,6 +12,7 @@ use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::prelude::*;
 use burn::tensor::activation::relu;
 use burn::tensor::ops::MaxPoolOptions;
+use super::ops::conv2d;
 
 /// A 3×3 conv with padding = dilation (size preserving at stride 1), no bias.
 fn conv3x3(input: usize, output: usize, stride: usize, dilation: usize, device: &Device) -> Conv2d {
@@ -49,8 +50,8 @@ impl BasicBlock {
             Some(down) => down.forward(x.clone()),
             None => x.clone(),
         };
-        let out = relu(self.conv1.forward(x));
-        relu(self.conv2.forward(out) + residual)
+        let out = relu(conv2d(&self.conv1, x));
+        relu(conv2d(&self.conv2, out) + residual)
     }
 }
 

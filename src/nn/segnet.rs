@@ -7,7 +7,8 @@
 //! pre-pool size).
 
 use super::config::SegNetConfig;
-use super::ops::{max_pool2x2_with_indices, max_unpool2x2};
+use super::ops::{conv2d_capped, max_pool2x2_with_indices, max_unpool2x2};
+use super::winograd::Tile;
 use crate::error::{Error, Result};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
@@ -55,7 +56,9 @@ impl ConvBnRelu {
     /// every backend computes it the same way); training on an autodiff device uses burn's
     /// batch-statistics path, which also updates the running statistics.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let y = self.conv.forward(x);
+        // F2 at most: the reference SegNet sees 0–255 pixels, and F4's error there (9.6e-4 on
+        // the fixture's logits) exceeds the parity tolerance; F2 stays within it.
+        let y = conv2d_capped(&self.conv, x, Tile::F2);
         if y.device().is_autodiff() {
             relu(self.bn.forward(y))
         } else {

@@ -12,11 +12,19 @@ use maskedfusion::weights::pth::read_state_dict;
 mod common;
 pub use common::{fixtures_dir, max_abs_diff, read_fixture};
 
-/// Every CPU backend the parity tests cover (ndarray is deprecated upstream, but it is the
-/// product's named CPU fallback, so it stays covered).
+/// Every CPU execution path the parity tests cover: ndarray (deprecated upstream, but the
+/// product's named CPU fallback, so it stays covered), burn-flex with the 3×3 convolutions in
+/// `nn::winograd` (what the pipeline runs) and burn-flex with its own convolutions. Call
+/// [`conv_path`] with the name at the top of each case.
 #[allow(deprecated)]
 pub fn devices() -> Vec<(&'static str, Device)> {
-    vec![("ndarray", Device::ndarray()), ("flex", Device::flex())]
+    vec![("ndarray", Device::ndarray()), ("flex", Device::flex()), ("flex-burn-conv", Device::flex())]
+}
+
+/// Selects the convolution path of `backend` (a [`devices`] name) on this thread until dropped.
+pub fn conv_path(backend: &str) -> maskedfusion::nn::winograd::ModeGuard {
+    use maskedfusion::nn::winograd::{Mode, ModeGuard};
+    ModeGuard::new(if backend == "flex-burn-conv" { Mode::Off } else { Mode::Auto })
 }
 
 /// A fixture case's tensors (owns the bytes; parse with [`Case::file`]).

@@ -1,0 +1,804 @@
+//! Winograd convolution for the 3×3, stride-1 layers, on the host (plain Rust + `gemm`).
+//!
+//! Most of the reference networks' arithmetic is in 3×3 stride-1 convolutions (ResNet-18 layers,
+//! the PSPNet upsampling blocks, every SegNet layer). burn-flex computes them by im2col + gemm,
+//! which reaches 25–70 GMAC/s on a 2-core AVX-512 machine where its 1×1 convolutions (plain gemm)
+//! reach ~117. Winograd's minimal filtering F(m×m, 3×3) (Lavin & Gray, CVPR 2016) does the same
+//! convolution with `(m+2)²/(9m²)` of the multiplications (0.44 for m = 2, 0.25 for m = 4), as
+//! `(m+2)²` independent gemms `[tiles, C] · [C, K]`, between a cheap input transform and an output
+//! transform that are linear passes over the data.
+//!
+//! Dilation `d` is handled without zero-stuffing: the outputs of one tile are `d` apart, so each
+//! tile reads an `(m+2)×(m+2)` input patch on the dilated grid. Padding reads zeros.
+//!
+//! Only inference uses this (no autodiff), and only on burn-flex: [`crate::nn::ops::conv2d`]
+//! decides. The transformed weights of a network are cached per [`WeightCache`], which the
+//! estimator holds for its (immutable) networks; without one they are transformed per call.
+
+use std::cell::RefCell;
+use std::collections::HashMap;
+use std::future::Future;
+use std::pin::Pin;
+use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::{Arc, Mutex};
+use std::task::{Context, Poll};
+
+/// Output tile size `m` of F(m×m, 3×3).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Tile {
+    /// F(2×2, 3×3): 4×4 input tiles, 16 gemms, transforms with coefficients 0, ±1, ±½ (exact
+    /// in binary but for the ½).
+    F2,
+    /// F(4×4, 3×3): 6×6 input tiles, 36 gemms, coefficients up to 8 and 1/24: 2.25× fewer
+    /// multiplications than F2 with a few times its rounding error.
+    F4,
+}
+
+impl Tile {
+    fn m(self) -> usize {
+        match self {
+            Tile::F2 => 2,
+            Tile::F4 => 4,
+        }
+    }
+    fn alpha(self) -> usize {
+        self.m() + 2
+    }
+    /// `Bᵀ` (α×α, row-major).
+    fn bt(self) -> &'static [f32] {
+        match self {
+            Tile::F2 => &BT2,
+            Tile::F4 => &BT4,
+        }
+    }
+    /// `G` (α×3, row-major).
+    fn g(self) -> &'static [f32] {
+        match self {
+            Tile::F2 => &G2,
+            Tile::F4 => &G4,
+        }
+    }
+    /// `Aᵀ` (m×α, row-major).
+    fn at(self) -> &'static [f32] {
+        match self {
+            Tile::F2 => &AT2,
+            Tile::F4 => &AT4,
+        }
+    }
+}
+
+#[rustfmt::skip]
+const BT2: [f32; 16] = [
+    1.0,  0.0, -1.0,  0.0,
+    0.0,  1.0,  1.0,  0.0,
+    0.0, -1.0,  1.0,  0.0,
+    0.0,  1.0,  0.0, -1.0,
+];
+#[rustfmt::skip]
+const G2: [f32; 12] = [
+    1.0,  0.0, 0.0,
+    0.5,  0.5, 0.5,
+    0.5, -0.5, 0.5,
+    0.0,  0.0, 1.0,
+];
+#[rustfmt::skip]
+const AT2: [f32; 8] = [
+    1.0, 1.0,  1.0,  0.0,
+    0.0, 1.0, -1.0, -1.0,
+];
+
+// F(4, 3) with interpolation points 0, ±1, ±2 and ∞.
+#[rustfmt::skip]
+const BT4: [f32; 36] = [
+    4.0,  0.0, -5.0,  0.0, 1.0, 0.0,
+    0.0, -4.0, -4.0,  1.0, 1.0, 0.0,
+    0.0,  4.0, -4.0, -1.0, 1.0, 0.0,
+    0.0, -2.0, -1.0,  2.0, 1.0, 0.0,
+    0.0,  2.0, -1.0, -2.0, 1.0, 0.0,
+    0.0,  4.0,  0.0, -5.0, 0.0, 1.0,
+];
+#[rustfmt::skip]
+const G4: [f32; 18] = [
+     1.0 / 4.0,   0.0,         0.0,
+    -1.0 / 6.0,  -1.0 / 6.0,  -1.0 / 6.0,
+    -1.0 / 6.0,   1.0 / 6.0,  -1.0 / 6.0,
+     1.0 / 24.0,  1.0 / 12.0,  1.0 / 6.0,
+     1.0 / 24.0, -1.0 / 12.0,  1.0 / 6.0,
+     0.0,         0.0,         1.0,
+];
+#[rustfmt::skip]
+const AT4: [f32; 24] = [
+    1.0, 1.0,  1.0, 1.0,  1.0, 0.0,
+    0.0, 1.0, -1.0, 2.0, -2.0, 0.0,
+    0.0, 1.0,  1.0, 4.0,  4.0, 0.0,
+    0.0, 1.0, -1.0, 8.0, -8.0, 1.0,
+];
+
+/// A 3×3 filter bank in the Winograd domain: `U[ξ] = G g Gᵀ` as `[α², C, K]` (each `ξ` a
+/// row-major `[C, K]` gemm right-hand side).
+#[derive(Debug)]
+pub struct Filters {
+    tile: Tile,
+    channels: usize,
+    outputs: usize,
+    u: Vec<f32>,
+}
+
+impl Filters {
+    /// Transforms `weight: [K, C, 3, 3]` (PyTorch layout, row-major).
+    pub fn new(weight: &[f32], outputs: usize, channels: usize, tile: Tile) -> Option<Self> {
+        if weight.len() != outputs * channels * 9 || outputs == 0 || channels == 0 {
+            return None;
+        }
+        let a = tile.alpha();
+        let g = tile.g();
+        let (c_n, k_n) = (channels, outputs);
+        let mut u = vec![0.0f32; a * a * c_n * k_n];
+        let mut gg = vec![0.0f32; a * 3];
+        for k in 0..k_n {
+            for c in 0..c_n {
+                let w = &weight[(k * c_n + c) * 9..(k * c_n + c) * 9 + 9];
+                // gg = G · w (α×3)
+                for i in 0..a {
+                    for j in 0..3 {
+                        gg[i * 3 + j] = (0..3).map(|r| g[i * 3 + r] * w[r * 3 + j]).sum();
+                    }
+                }
+                // U = gg · Gᵀ (α×α)
+                for i in 0..a {
+                    for j in 0..a {
+                        let v: f32 = (0..3).map(|r| gg[i * 3 + r] * g[j * 3 + r]).sum();
+                        u[((i * a + j) * c_n + c) * k_n + k] = v;
+                    }
+                }
+            }
+        }
+        Some(Self {
+            tile,
+            channels,
+            outputs,
+            u,
+        })
+    }
+
+    pub fn tile(&self) -> Tile {
+        self.tile
+    }
+}
+
+/// Tile origins along one output axis: with dilation `d` the outputs split into `d` phases
+/// (`φ, φ+d, φ+2d, …`), each cut into runs of `m`.
+fn axis_tiles(out: usize, dilation: usize, m: usize) -> Vec<(usize, usize)> {
+    let mut tiles = Vec::new();
+    for phase in 0..dilation.min(out) {
+        let n = (out - phase).div_ceil(dilation);
+        for q in 0..n.div_ceil(m) {
+            tiles.push((phase + dilation * m * q, (n - q * m).min(m)));
+        }
+    }
+    tiles
+}
+
+/// A pointer that rayon tasks writing disjoint ranges may share.
+#[derive(Clone, Copy)]
+struct SharedMut(*mut f32);
+unsafe impl Send for SharedMut {}
+unsafe impl Sync for SharedMut {}
+
+impl SharedMut {
+    /// A method, so that closures capture the whole (`Sync`) wrapper, not its raw field.
+    fn at(&self, offset: usize) -> *mut f32 {
+        self.0.wrapping_add(offset)
+    }
+}
+
+/// Geometry of one convolution (stride 1, 3×3 kernel).
+#[derive(Clone, Copy, Debug)]
+pub struct Conv3x3 {
+    /// Zero padding (top, left, bottom, right).
+    pub padding: [usize; 4],
+    /// Dilation (rows, columns).
+    pub dilation: [usize; 2],
+}
+
+impl Conv3x3 {
+    /// Output `[h, w]` of an `[h, w]` input, `None` when the kernel does not fit.
+    pub fn output_size(&self, h: usize, w: usize) -> Option<[usize; 2]> {
+        let [pt, pl, pb, pr] = self.padding;
+        let [dh, dw] = self.dilation;
+        let oh = (h + pt + pb).checked_sub(2 * dh)?;
+        let ow = (w + pl + pr).checked_sub(2 * dw)?;
+        (oh > 0 && ow > 0 && dh > 0 && dw > 0).then_some([oh, ow])
+    }
+}
+
+/// `y = conv(x, filters) + bias` for `x: [b, C, h, w]` (row-major). Returns `y: [b, K, oh, ow]`
+/// and its shape, or `None` when the shapes do not agree.
+pub fn conv3x3(
+    x: &[f32],
+    shape: [usize; 4],
+    filters: &Filters,
+    bias: Option<&[f32]>,
+    geometry: Conv3x3,
+) -> Option<(Vec<f32>, [usize; 4])> {
+    let [b_n, c_n, h, w] = shape;
+    let k_n = filters.outputs;
+    if c_n != filters.channels
+        || x.len() != b_n * c_n * h * w
+        || bias.is_some_and(|b| b.len() != k_n)
+        || b_n == 0
+    {
+        return None;
+    }
+    let [oh, ow] = geometry.output_size(h, w)?;
+    let tile = filters.tile;
+    let (m, a) = (tile.m(), tile.alpha());
+    let [pt, pl, _, _] = geometry.padding;
+    let [dh, dw] = geometry.dilation;
+    let rows = axis_tiles(oh, dh, m);
+    let cols = axis_tiles(ow, dw, m);
+    let per_image = rows.len() * cols.len();
+    let t_n = b_n * per_image;
+
+    // NCHW → NHWC, so that each pixel's channels are contiguous.
+    let mut xt = vec![0.0f32; x.len()];
+    for b in 0..b_n {
+        let range = b * c_n * h * w..(b + 1) * c_n * h * w;
+        transpose(&x[range.clone()], c_n, h * w, &mut xt[range]);
+    }
+    // Input transform: V[ξ][t][c] = (Bᵀ d B)[ξ] for the α×α patch d of tile t.
+    let mut v = vec![0.0f32; a * a * t_n * c_n];
+    let v_ptr = SharedMut(v.as_mut_ptr());
+    let bt = tile.bt();
+    let input_tile = |t: usize, scratch: &mut [f32]| {
+        let (b, rest) = (t / per_image, t % per_image);
+        let (y0, _) = rows[rest / cols.len()];
+        let (x0, _) = cols[rest % cols.len()];
+        let image = &xt[b * c_n * h * w..(b + 1) * c_n * h * w];
+        // scratch: tmp [α][α][C] = Bᵀ · d (rows), computed column by column of d.
+        let tmp = &mut scratch[..a * a * c_n];
+        tmp.fill(0.0);
+        for r in 0..a {
+            let iy = (y0 + dh * r) as isize - pt as isize;
+            if iy < 0 || iy >= h as isize {
+                continue;
+            }
+            for s in 0..a {
+                let ix = (x0 + dw * s) as isize - pl as isize;
+                if ix < 0 || ix >= w as isize {
+                    continue;
+                }
+                let off = (iy as usize * w + ix as usize) * c_n;
+                let px = &image[off..off + c_n];
+                for i in 0..a {
+                    let coef = bt[i * a + r];
+                    if coef != 0.0 {
+                        let dst = &mut tmp[(i * a + s) * c_n..(i * a + s + 1) * c_n];
+                        for (d, &p) in dst.iter_mut().zip(px.iter()) {
+                            *d += coef * p;
+                        }
+                    }
+                }
+            }
+        }
+        // V[i][j] = Σ_s tmp[i][s] · Bᵀ[j][s]
+        for i in 0..a {
+            for j in 0..a {
+                let xi = i * a + j;
+                // SAFETY: tile t owns row t of every ξ plane; no other task writes it.
+                let dst =
+                    unsafe { std::slice::from_raw_parts_mut(v_ptr.at((xi * t_n + t) * c_n), c_n) };
+                dst.fill(0.0);
+                for s in 0..a {
+                    let coef = bt[j * a + s];
+                    if coef != 0.0 {
+                        let src = &tmp[(i * a + s) * c_n..(i * a + s + 1) * c_n];
+                        for (d, &p) in dst.iter_mut().zip(src) {
+                            *d += coef * p;
+                        }
+                    }
+                }
+            }
+        }
+    };
+    let scratch_len = a * a * c_n;
+    for_each_chunk(t_n, scratch_len, &input_tile);
+
+    // α² gemms: M[ξ] = V[ξ] · U[ξ], [T, C]·[C, K].
+    let mut mm = vec![0.0f32; a * a * t_n * k_n];
+    let m_ptr = SharedMut(mm.as_mut_ptr());
+    let gemm_xi = |xi: usize| {
+        let lhs = &v[xi * t_n * c_n..(xi + 1) * t_n * c_n];
+        let rhs = &filters.u[xi * c_n * k_n..(xi + 1) * c_n * k_n];
+        // SAFETY: plane ξ of M is written by this task only; the operands are row-major with
+        // the strides given, inside their slices.
+        unsafe {
+            gemm::gemm(
+                t_n,
+                k_n,
+                c_n,
+                m_ptr.at(xi * t_n * k_n),
+                1,
+                k_n as isize,
+                false,
+                lhs.as_ptr(),
+                1,
+                c_n as isize,
+                rhs.as_ptr(),
+                1,
+                k_n as isize,
+                0.0,
+                1.0,
+                false,
+                false,
+                false,
+                gemm::Parallelism::None,
+            );
+        }
+    };
+    for_each(a * a, &gemm_xi);
+
+    // Output transform: Y = Aᵀ M A per tile, into NHWC, then NCHW.
+    let mut yt = vec![0.0f32; b_n * oh * ow * k_n];
+    let y_ptr = SharedMut(yt.as_mut_ptr());
+    let at = tile.at();
+    let output_tile = |t: usize, scratch: &mut [f32]| {
+        let (b, rest) = (t / per_image, t % per_image);
+        let (y0, ny) = rows[rest / cols.len()];
+        let (x0, nx) = cols[rest % cols.len()];
+        // tmp [m][α][K] = Aᵀ · M (rows)
+        let (tmp, out) = scratch.split_at_mut(m * a * k_n);
+        tmp.fill(0.0);
+        for r in 0..a {
+            for s in 0..a {
+                let src = &mm[((r * a + s) * t_n + t) * k_n..((r * a + s) * t_n + t + 1) * k_n];
+                for i in 0..m {
+                    let coef = at[i * a + r];
+                    if coef != 0.0 {
+                        let dst = &mut tmp[(i * a + s) * k_n..(i * a + s + 1) * k_n];
+                        for (d, &p) in dst.iter_mut().zip(src) {
+                            *d += coef * p;
+                        }
+                    }
+                }
+            }
+        }
+        let out = &mut out[..k_n];
+        for i in 0..ny {
+            for j in 0..nx {
+                match bias {
+                    Some(bias) => out.copy_from_slice(bias),
+                    None => out.fill(0.0),
+                }
+                for s in 0..a {
+                    let coef = at[j * a + s];
+                    if coef != 0.0 {
+                        let src = &tmp[(i * a + s) * k_n..(i * a + s + 1) * k_n];
+                        for (d, &p) in out.iter_mut().zip(src) {
+                            *d += coef * p;
+                        }
+                    }
+                }
+                let (yy, xx) = (y0 + dh * i, x0 + dw * j);
+                // SAFETY: output pixels of different tiles are disjoint.
+                let dst = unsafe {
+                    std::slice::from_raw_parts_mut(y_ptr.at(((b * oh + yy) * ow + xx) * k_n), k_n)
+                };
+                dst.copy_from_slice(out);
+            }
+        }
+    };
+    for_each_chunk(t_n, m * a * k_n + k_n, &output_tile);
+    drop(mm);
+
+    let mut y = vec![0.0f32; b_n * k_n * oh * ow];
+    let plane = oh * ow;
+    for b in 0..b_n {
+        let range = b * plane * k_n..(b + 1) * plane * k_n;
+        transpose(&yt[range.clone()], plane, k_n, &mut y[range]);
+    }
+    Some((y, [b_n, k_n, oh, ow]))
+}
+
+/// `dst = srcᵀ` for a row-major `[rows, cols]` `src`, in cache blocks, on rayon's pool natively.
+fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
+    const BLOCK: usize = 32;
+    let dst_ptr = SharedMut(dst.as_mut_ptr());
+    let block = |rb: usize| {
+        let r0 = rb * BLOCK;
+        let r1 = (r0 + BLOCK).min(rows);
+        for c0 in (0..cols).step_by(BLOCK) {
+            let c1 = (c0 + BLOCK).min(cols);
+            for c in c0..c1 {
+                for r in r0..r1 {
+                    // SAFETY: row block rb owns dst[c·rows + r0..r1] for every c.
+                    unsafe { *dst_ptr.at(c * rows + r) = src[r * cols + c] };
+                }
+            }
+        }
+    };
+    for_each(rows.div_ceil(BLOCK), &block);
+}
+
+/// Runs `f(i)` for `i in 0..n`, on rayon's pool natively.
+fn for_each(n: usize, f: &(dyn Fn(usize) + Sync)) {
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        use rayon::prelude::*;
+        (0..n).into_par_iter().for_each(f);
+    }
+    #[cfg(target_arch = "wasm32")]
+    (0..n).for_each(f);
+}
+
+/// Runs `f(i, scratch)` for `i in 0..n` in chunks, each chunk with its own scratch buffer.
+fn for_each_chunk<F: Fn(usize, &mut [f32]) + Sync>(n: usize, scratch_len: usize, f: &F) {
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        use rayon::prelude::*;
+        let chunk = n.div_ceil(4 * rayon::current_num_threads().max(1)).max(1);
+        (0..n.div_ceil(chunk)).into_par_iter().for_each(|c| {
+            let mut scratch = vec![0.0f32; scratch_len];
+            run_range(f, c * chunk..((c + 1) * chunk).min(n), &mut scratch);
+        });
+    }
+    #[cfg(target_arch = "wasm32")]
+    {
+        let mut scratch = vec![0.0f32; scratch_len];
+        run_range(f, 0..n, &mut scratch);
+    }
+}
+
+/// `f(i, scratch)` over `range`, compiled for the widest vector unit the CPU has (the crate is
+/// built for baseline x86-64; the transforms are long `axpy` loops over channels).
+fn run_range<F: Fn(usize, &mut [f32])>(f: &F, range: std::ops::Range<usize>, scratch: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F (checked above).
+            return unsafe { run_range_avx512(f, range, scratch) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU supports AVX2 and FMA (checked above).
+            return unsafe { run_range_avx2(f, range, scratch) };
+        }
+    }
+    for i in range {
+        f(i, scratch);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn run_range_avx512<F: Fn(usize, &mut [f32])>(
+    f: &F,
+    range: std::ops::Range<usize>,
+    scratch: &mut [f32],
+) {
+    for i in range {
+        f(i, scratch);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn run_range_avx2<F: Fn(usize, &mut [f32])>(
+    f: &F,
+    range: std::ops::Range<usize>,
+    scratch: &mut [f32],
+) {
+    for i in range {
+        f(i, scratch);
+    }
+}
+
+/// Transformed filters of one network, keyed by parameter id and shape. The networks whose
+/// filters it caches must not change while it is in use (the estimator's do not).
+#[derive(Debug, Default)]
+pub struct WeightCache {
+    filters: Mutex<HashMap<(u64, [usize; 2], Tile), Arc<Filters>>>,
+}
+
+impl WeightCache {
+    pub fn new() -> Arc<Self> {
+        Arc::new(Self::default())
+    }
+
+    /// The cached filters for `key`, or `make()` stored under it.
+    pub fn get_or_insert(
+        &self,
+        key: (u64, [usize; 2], Tile),
+        make: impl FnOnce() -> Option<Filters>,
+    ) -> Option<Arc<Filters>> {
+        if let Ok(map) = self.filters.lock()
+            && let Some(f) = map.get(&key)
+        {
+            return Some(f.clone());
+        }
+        let f = Arc::new(make()?);
+        if let Ok(mut map) = self.filters.lock() {
+            map.insert(key, f.clone());
+        }
+        Some(f)
+    }
+
+    pub fn len(&self) -> usize {
+        self.filters.lock().map(|m| m.len()).unwrap_or(0)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// How [`crate::nn::ops::conv2d`] runs 3×3 stride-1 convolutions on burn-flex.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// burn's own convolution everywhere.
+    Off,
+    /// Per layer, by shape ([`choose`]): the default.
+    Auto,
+    /// One tile size for every eligible layer.
+    Always(Tile),
+}
+
+/// Sets the process-wide [`Mode`].
+pub fn set_mode(mode: Mode) {
+    MODE.store(
+        match mode {
+            Mode::Off => 0,
+            Mode::Auto => 1,
+            Mode::Always(Tile::F2) => 2,
+            Mode::Always(Tile::F4) => 4,
+        },
+        Ordering::Relaxed,
+    );
+}
+
+/// The mode on this thread: the innermost [`ModeGuard`]'s, else the process-wide [`set_mode`].
+pub fn mode() -> Mode {
+    if let Some(mode) = THREAD_MODE.with(|m| m.get()) {
+        return mode;
+    }
+    match MODE.load(Ordering::Relaxed) {
+        0 => Mode::Off,
+        2 => Mode::Always(Tile::F2),
+        4 => Mode::Always(Tile::F4),
+        _ => Mode::Auto,
+    }
+}
+
+static MODE: AtomicU8 = AtomicU8::new(1);
+
+thread_local! {
+    static THREAD_MODE: std::cell::Cell<Option<Mode>> = const { std::cell::Cell::new(None) };
+}
+
+/// Overrides the [`Mode`] on this thread until dropped (tests compare both paths side by side).
+pub struct ModeGuard(Option<Mode>);
+
+impl ModeGuard {
+    pub fn new(mode: Mode) -> Self {
+        Self(THREAD_MODE.with(|m| m.replace(Some(mode))))
+    }
+}
+
+impl Drop for ModeGuard {
+    fn drop(&mut self) {
+        THREAD_MODE.with(|m| m.set(self.0));
+    }
+}
+
+/// The tile size [`Mode::Auto`] picks for `channels → outputs` over `pixels` output pixels (all
+/// images) at `dilation`, or `None` for burn-flex's own convolution. Measured on the reference
+/// layers (`cargo bench --bench networks` compares the whole networks with burn-flex's conv):
+/// * narrow layers over many pixels (64→64 at 2×120×160) are faster in burn-flex, whose direct
+///   paths suit them, than in any Winograd variant (the transforms dominate);
+/// * dilated layers tile each dilation phase separately; 15×20 outputs at dilation 4 leave
+///   phases of 4×5, where 4×4 tiles waste a third of their outputs, so they take F2;
+/// * everything else takes F4, unless the caller caps it at `max` = F2.
+pub fn choose(
+    channels: usize,
+    outputs: usize,
+    pixels: usize,
+    dilation: [usize; 2],
+    max: Tile,
+) -> Option<Tile> {
+    if channels * outputs <= 64 * 64 && pixels >= 10_000 {
+        return None;
+    }
+    if dilation != [1, 1] || max == Tile::F2 {
+        return Some(Tile::F2);
+    }
+    Some(Tile::F4)
+}
+
+thread_local! {
+    static ACTIVE: RefCell<Option<Arc<WeightCache>>> = const { RefCell::new(None) };
+}
+
+/// Runs `f` with `cache` holding the transformed filters of the convolutions it runs on this
+/// thread (the previous cache, if any, is restored afterwards).
+pub fn with_cache<R>(cache: &Arc<WeightCache>, f: impl FnOnce() -> R) -> R {
+    struct Restore(Option<Arc<WeightCache>>);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            let previous = self.0.take();
+            ACTIVE.with(|a| *a.borrow_mut() = previous);
+        }
+    }
+    let _restore = Restore(ACTIVE.with(|a| a.replace(Some(cache.clone()))));
+    f()
+}
+
+/// The cache of the innermost [`with_cache`] on this thread.
+pub fn active_cache() -> Option<Arc<WeightCache>> {
+    ACTIVE.with(|a| a.borrow().clone())
+}
+
+/// A future that runs every poll of `inner` inside [`with_cache`] (async pipelines poll their
+/// synchronous network passes).
+pub struct Scoped<F: Future> {
+    cache: Arc<WeightCache>,
+    inner: Pin<Box<F>>,
+}
+
+impl<F: Future> Scoped<F> {
+    pub fn new(cache: Arc<WeightCache>, inner: F) -> Self {
+        Self {
+            cache,
+            inner: Box::pin(inner),
+        }
+    }
+}
+
+impl<F: Future> Future for Scoped<F> {
+    type Output = F::Output;
+    fn poll(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<F::Output> {
+        let cache = self.cache.clone();
+        with_cache(&cache, || self.inner.as_mut().poll(cx))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Direct convolution in f64, the independent truth.
+    fn direct(
+        x: &[f32],
+        shape: [usize; 4],
+        w: &[f32],
+        k_n: usize,
+        bias: Option<&[f32]>,
+        g: Conv3x3,
+    ) -> Vec<f64> {
+        let [b_n, c_n, h, wd] = shape;
+        let [oh, ow] = g.output_size(h, wd).unwrap();
+        let [pt, pl, _, _] = g.padding;
+        let [dh, dw] = g.dilation;
+        let mut y = vec![0.0f64; b_n * k_n * oh * ow];
+        for b in 0..b_n {
+            for k in 0..k_n {
+                for oy in 0..oh {
+                    for ox in 0..ow {
+                        let mut acc = bias.map_or(0.0, |bb| bb[k] as f64);
+                        for c in 0..c_n {
+                            for ky in 0..3 {
+                                for kx in 0..3 {
+                                    let iy = (oy + dh * ky) as isize - pt as isize;
+                                    let ix = (ox + dw * kx) as isize - pl as isize;
+                                    if iy >= 0 && ix >= 0 && (iy as usize) < h && (ix as usize) < wd
+                                    {
+                                        acc += x
+                                            [((b * c_n + c) * h + iy as usize) * wd + ix as usize]
+                                            as f64
+                                            * w[((k * c_n + c) * 3 + ky) * 3 + kx] as f64;
+                                    }
+                                }
+                            }
+                        }
+                        y[((b * k_n + k) * oh + oy) * ow + ox] = acc;
+                    }
+                }
+            }
+        }
+        y
+    }
+
+    fn values(n: usize, seed: u64) -> Vec<f32> {
+        let mut s = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (0..n)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+            })
+            .collect()
+    }
+
+    #[test]
+    fn matches_direct_convolution_for_every_geometry() {
+        let cases: &[([usize; 4], usize, [usize; 4], [usize; 2])] = &[
+            ([1, 3, 7, 9], 5, [1, 1, 1, 1], [1, 1]),
+            ([2, 4, 8, 8], 3, [1, 1, 1, 1], [1, 1]),
+            ([1, 6, 15, 20], 4, [2, 2, 2, 2], [2, 2]),
+            ([2, 5, 15, 20], 7, [4, 4, 4, 4], [4, 4]),
+            ([1, 3, 6, 11], 2, [0, 0, 0, 0], [1, 1]),
+            ([1, 2, 9, 5], 3, [1, 2, 0, 1], [1, 2]),
+            ([1, 1, 3, 3], 1, [0, 0, 0, 0], [1, 1]),
+            ([1, 2, 2, 2], 2, [4, 4, 4, 4], [4, 4]),
+        ];
+        for tile in [Tile::F2, Tile::F4] {
+            for (i, &(shape, k_n, padding, dilation)) in cases.iter().enumerate() {
+                let g = Conv3x3 { padding, dilation };
+                let x = values(shape.iter().product(), i as u64);
+                let w = values(k_n * shape[1] * 9, 100 + i as u64);
+                let bias = values(k_n, 200 + i as u64);
+                let filters = Filters::new(&w, k_n, shape[1], tile).unwrap();
+                let bias_opt = (i % 2 == 0).then_some(&bias[..]);
+                let (y, out) = conv3x3(&x, shape, &filters, bias_opt, g).unwrap();
+                let truth = direct(&x, shape, &w, k_n, bias_opt, g);
+                let [oh, ow] = g.output_size(shape[2], shape[3]).unwrap();
+                assert_eq!(out, [shape[0], k_n, oh, ow]);
+                let worst = y
+                    .iter()
+                    .zip(&truth)
+                    .map(|(a, b)| (*a as f64 - b).abs())
+                    .fold(0.0, f64::max);
+                assert!(worst < 2e-5, "{tile:?} case {i}: max error {worst}");
+            }
+        }
+    }
+
+    #[test]
+    fn rejects_mismatched_shapes() {
+        let w = values(2 * 3 * 9, 1);
+        let f = Filters::new(&w, 2, 3, Tile::F2).unwrap();
+        let g = Conv3x3 {
+            padding: [1; 4],
+            dilation: [1, 1],
+        };
+        assert!(
+            conv3x3(&values(2 * 4 * 4, 2), [1, 2, 4, 4], &f, None, g).is_none(),
+            "wrong channel count"
+        );
+        assert!(
+            conv3x3(&values(3 * 4 * 4 - 1, 2), [1, 3, 4, 4], &f, None, g).is_none(),
+            "short input"
+        );
+        assert!(
+            conv3x3(&values(3 * 4 * 4, 2), [1, 3, 4, 4], &f, Some(&[0.0]), g).is_none(),
+            "short bias"
+        );
+        let valid = Conv3x3 {
+            padding: [0; 4],
+            dilation: [2, 2],
+        };
+        assert!(
+            conv3x3(&values(3 * 4 * 4, 2), [1, 3, 4, 4], &f, None, valid).is_none(),
+            "kernel larger than input"
+        );
+        assert!(Filters::new(&w[1..], 2, 3, Tile::F2).is_none());
+    }
+
+    #[test]
+    fn axis_tiles_cover_each_output_once() {
+        for (out, d, m) in [(15, 4, 2), (20, 4, 4), (7, 1, 4), (3, 4, 2), (30, 2, 4)] {
+            let mut seen = vec![0; out];
+            for (origin, count) in axis_tiles(out, d, m) {
+                for i in 0..count {
+                    seen[origin + d * i] += 1;
+                }
+            }
+            assert!(
+                seen.iter().all(|&s| s == 1),
+                "out {out} d {d} m {m}: {seen:?}"
+            );
+        }
+    }
+}
