@@ -84,7 +84,8 @@ enum Command {
     ComposeBundle {
         #[arg(long)]
         base: PathBuf,
-        /// Bundle whose `segnet` section (and segmentation scale) replaces the base's.
+        /// Bundle whose `segnet` section (with its SegNet config and segmentation scale) replaces
+        /// the base's.
         #[arg(long)]
         segnet: Option<PathBuf>,
         /// Bundle whose `refiner` section replaces the base's.
@@ -95,6 +96,17 @@ enum Command {
         no_refiner: bool,
         #[arg(long)]
         description: Option<String>,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Widen a bundle's SegNet to new stage widths without changing what it computes (new
+    /// channels start with zero outgoing weights, `SegNet::widened`), to train it further wider.
+    WidenSegnet {
+        #[arg(long)]
+        bundle: PathBuf,
+        /// Five comma-separated stage widths, each at least the current one.
+        #[arg(long, value_delimiter = ',')]
+        stages: Vec<usize>,
         #[arg(long)]
         out: PathBuf,
     },
@@ -546,6 +558,12 @@ fn run() -> Result<()> {
             let b = crate::bundle::Bundle::from_bytes(&bytes)?;
             json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "sections": b.header.sections.iter().map(|s| json!({"name": s.name, "bytes": s.length})).collect::<Vec<_>>() })
         }
+        Command::WidenSegnet { bundle, stages, out } => {
+            let bytes = widen_segnet(&bundle, &stages)?;
+            std::fs::write(&out, &bytes).map_err(|e| Error::Io(format!("{}: {e}", out.display())))?;
+            let b = crate::bundle::Bundle::from_bytes(&bytes)?;
+            json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "segnet_stages": b.header.config.segnet.stages })
+        }
         Command::Sample => sample_command()?,
     };
     // A closed pipe (`| head`) is not an error worth a panic.
@@ -651,8 +669,9 @@ pub fn compose_bundle(base: &Path, segnet: Option<&Path>, refiner: Option<&Path>
         if b.header.classes != base.header.classes {
             return Err(Error::InvalidArgument(format!("{}: its classes differ from the base bundle's", p.display())));
         }
+        // A SegNet brings its own config (it may be wider); a refiner must fit the PoseNet.
         let same = match what {
-            SEGNET => b.header.config.segnet == base.header.config.segnet,
+            SEGNET => b.header.config.segnet.in_channels == base.header.config.segnet.in_channels,
             _ => b.header.config.refiner == base.header.config.refiner,
         };
         if !same {
@@ -664,7 +683,11 @@ pub fn compose_bundle(base: &Path, segnet: Option<&Path>, refiner: Option<&Path>
     let refi = refiner.map(|p| load(p, REFINER)).transpose()?;
     let h = &base.header;
     let downscale = seg.as_ref().map_or(h.segmentation_downscale, |s| s.header.segmentation_downscale);
-    let mut builder = BundleBuilder::new(h.config.clone(), h.classes.clone(), h.num_points, description.unwrap_or(&h.description))
+    let mut config = h.config.clone();
+    if let Some(seg) = &seg {
+        config.segnet = seg.header.config.segnet.clone();
+    }
+    let mut builder = BundleBuilder::new(config, h.classes.clone(), h.num_points, description.unwrap_or(&h.description))
         .segmentation_downscale(downscale);
     for s in &h.sections {
         let from = match s.name.as_str() {
@@ -678,6 +701,36 @@ pub fn compose_bundle(base: &Path, segnet: Option<&Path>, refiner: Option<&Path>
     }
     if let (Some(r), false) = (&refi, h.sections.iter().any(|s| s.name == REFINER)) {
         builder = builder.section(REFINER, r.section(REFINER).ok_or_else(|| Error::InvalidWeights("refiner bundle has no refiner".into()))?)?;
+    }
+    builder.to_bytes()
+}
+
+/// See [`Command::WidenSegnet`].
+pub fn widen_segnet(bundle: &Path, stages: &[usize]) -> Result<Vec<u8>> {
+    use crate::bundle::{Bundle, BundleBuilder, SEGNET};
+    use crate::nn::SegNet;
+    use burn::prelude::Device;
+    let stages: [usize; 5] = stages
+        .try_into()
+        .map_err(|_| Error::InvalidArgument(format!("--stages takes five widths, got {}", stages.len())))?;
+    let base = Bundle::from_bytes(&read(bundle)?)?;
+    let h = &base.header;
+    let bytes = base.section(SEGNET).ok_or_else(|| Error::InvalidWeights("bundle has no SegNet".into()))?;
+    let device = Device::flex();
+    let segnet = crate::weights::load_bytes(SegNet::new(&h.config.segnet, &device)?, bytes)?;
+    let wide = segnet.widened(stages, &device)?;
+    let mut config = h.config.clone();
+    config.segnet.stages = stages;
+    config.validate()?;
+    let description = format!("{} (SegNet widened to {stages:?})", h.description);
+    let mut builder =
+        BundleBuilder::new(config, h.classes.clone(), h.num_points, &description).segmentation_downscale(h.segmentation_downscale);
+    for s in &h.sections {
+        let data = match s.name.as_str() {
+            SEGNET => crate::weights::save_bytes(&wide)?,
+            _ => base.section(&s.name).ok_or_else(|| Error::InvalidWeights(format!("bundle has no {} section", s.name)))?.to_vec(),
+        };
+        builder = builder.section(&s.name, &data)?;
     }
     builder.to_bytes()
 }

@@ -184,3 +184,39 @@ fn sample_is_the_main_job() {
         }
     }
 }
+
+#[test]
+fn widen_segnet_keeps_the_logits_and_composes_onto_a_base() {
+    use burn::prelude::*;
+    use maskedfusion::bundle::{Bundle, POSENET, SEGNET};
+    use maskedfusion::nn::SegNet;
+    let objects = root().join("../shared/objects/lm");
+    assert!(objects.is_dir(), "shared object models not found at {}", objects.display());
+    let dir = std::env::temp_dir().join(format!("mf-cli-widen-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (a, wide, composed) = (dir.join("a.mfb"), dir.join("wide.mfb"), dir.join("c.mfb"));
+    let out = bin().args(["init-bundle", "--objects"]).arg(&objects).arg("--out").arg(&a).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let run = bin().args(["widen-segnet", "--bundle"]).arg(&a).args(["--stages", "8,16,48,96,96", "--out"]).arg(&wide).output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let narrow = bin().args(["widen-segnet", "--bundle"]).arg(&a).args(["--stages", "4,16,48,96,96", "--out"]).arg(dir.join("x.mfb")).output().unwrap();
+    assert!(!narrow.status.success() && String::from_utf8_lossy(&narrow.stderr).contains("narrower"));
+    let (ba, bw) = (Bundle::from_bytes(&std::fs::read(&a).unwrap()).unwrap(), Bundle::from_bytes(&std::fs::read(&wide).unwrap()).unwrap());
+    assert_eq!(bw.header.config.segnet.stages, [8, 16, 48, 96, 96]);
+    assert_eq!(bw.section(POSENET), ba.section(POSENET), "only the SegNet changes");
+    let device = Device::flex();
+    let load = |b: &Bundle| maskedfusion::weights::load_bytes(SegNet::new(&b.header.config.segnet, &device).unwrap(), b.section(SEGNET).unwrap()).unwrap();
+    let x = Tensor::<4>::random([1, 3, 96, 128], burn::tensor::Distribution::Uniform(-2.0, 2.0), &device);
+    let want = load(&ba).forward(x.clone()).unwrap().into_data().try_to_vec::<f32>().unwrap();
+    let got = load(&bw).forward(x).unwrap().into_data().try_to_vec::<f32>().unwrap();
+    let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1.0);
+    let worst = got.iter().zip(&want).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+    assert!(worst < 1e-4 * scale, "widened SegNet logits differ by {worst}");
+    // The wider SegNet (and its config) composes onto a base with the original widths.
+    let run = bin().arg("compose-bundle").arg("--base").arg(&a).arg("--segnet").arg(&wide).arg("--out").arg(&composed).output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let c = Bundle::from_bytes(&std::fs::read(&composed).unwrap()).unwrap();
+    assert_eq!(c.header.config.segnet.stages, [8, 16, 48, 96, 96]);
+    assert_eq!(c.section(SEGNET), bw.section(SEGNET));
+    maskedfusion::pipeline::Estimator::from_bundle(&c, device).expect("the composed bundle loads");
+}

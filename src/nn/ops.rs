@@ -278,7 +278,14 @@ mod tests {
                 "c {c} k {k}: filters transformed once, when used"
             );
         }
-        // Autodiff tensors keep burn's convolution (the Winograd path has no backward).
+    }
+
+    /// Autodiff tensors keep burn's convolution (the Winograd path has no backward).
+    #[cfg(not(target_arch = "wasm32"))]
+    #[test]
+    fn winograd_conv2d_leaves_autodiff_to_burn() {
+        use crate::nn::winograd::{self, WeightCache};
+        use burn::nn::conv::Conv2dConfig;
         let ad = Device::flex().autodiff();
         let conv = Conv2dConfig::new([8, 8], [3, 3])
             .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))

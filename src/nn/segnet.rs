@@ -12,6 +12,7 @@ use super::winograd::Tile;
 use crate::error::{Error, Result};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
+use burn::module::Param;
 use burn::prelude::*;
 use burn::tensor::activation::relu;
 
@@ -140,9 +141,107 @@ impl SegNet {
         Ok(self.classifier.forward(x))
     }
 
+    /// The stage widths (encoder output channels).
+    pub fn stages(&self) -> [usize; 5] {
+        let mut widths = [0; 5];
+        for (w, stage) in widths.iter_mut().zip(&self.encoder) {
+            *w = stage.last().map_or(0, |l| l.conv.weight.dims()[0]);
+        }
+        widths
+    }
+
+    /// The same function with wider stages (Net2Net's "wider" step with zeros): every old
+    /// channel keeps its weights, new channels get fresh random incoming weights and default
+    /// BatchNorm statistics, and every weight *from* a new channel starts at zero, so the
+    /// widened network computes exactly the old logits and training grows the new capacity from
+    /// there. Each of `stages` must be at least the current width.
+    pub fn widened(&self, stages: [usize; 5], device: &Device) -> Result<Self> {
+        let old = self.stages();
+        if stages.iter().zip(&old).any(|(new, old)| new < old) {
+            return Err(Error::InvalidArgument(format!("SegNet stages {stages:?} are narrower than the current {old:?}")));
+        }
+        let labels = self.classifier.weight.dims()[0];
+        let config = SegNetConfig { in_channels: self.in_channels, num_labels: labels, stages };
+        let mut wide = SegNet::new(&config, &device.clone())?;
+        for (new_stage, old_stage) in wide.encoder.iter_mut().chain(wide.decoder.iter_mut()).zip(self.encoder.iter().chain(&self.decoder)) {
+            for (new, old) in new_stage.iter_mut().zip(old_stage) {
+                new.conv = embed_conv(&new.conv, &old.conv, device);
+                new.bn = embed_bn(&new.bn, &old.bn, device);
+            }
+        }
+        wide.classifier = embed_conv(&wide.classifier, &self.classifier, device);
+        Ok(wide)
+    }
+
     /// Per-pixel argmax of the logits `[b, labels, h, w]` → `[b, h, w]` (as `callSS.py` does).
     pub fn labels(logits: Tensor<4>) -> Tensor<3, Int> {
         let [b, _, h, w] = logits.dims();
         logits.argmax(1).reshape([b, h, w])
+    }
+}
+
+/// `new` (`[o1, i1, 3, 3]`) with `old` (`[o0, i0, 3, 3]`) in its top-left corner, zeros in the
+/// rest of the first `o0` rows (old outputs ignore new inputs) and `new`'s own random weights in
+/// the new rows; bias likewise.
+fn embed_conv(new: &Conv2d, old: &Conv2d, device: &Device) -> Conv2d {
+    let [_, i1, kh, kw] = new.weight.dims();
+    let [o0, i0, _, _] = old.weight.dims();
+    let w = new.weight.val().to_device(device);
+    let w = w.slice_assign([0..o0, 0..i1, 0..kh, 0..kw], Tensor::zeros([o0, i1, kh, kw], device));
+    let w = w.slice_assign([0..o0, 0..i0, 0..kh, 0..kw], old.weight.val().to_device(device));
+    let mut out = new.clone();
+    out.weight = Param::from_tensor(w);
+    if let (Some(nb), Some(ob)) = (&new.bias, &old.bias) {
+        let b = nb.val().to_device(device).slice_assign([0..o0], ob.val().to_device(device));
+        out.bias = Some(Param::from_tensor(b));
+    }
+    out
+}
+
+/// `new`'s parameters and statistics with `old`'s in the first channels.
+fn embed_bn(new: &BatchNorm, old: &BatchNorm, device: &Device) -> BatchNorm {
+    let [c0] = old.gamma.dims();
+    let put = |n: Tensor<1>, o: Tensor<1>| n.to_device(device).slice_assign([0..c0], o.to_device(device));
+    let mut out = new.clone();
+    out.gamma = Param::from_tensor(put(new.gamma.val(), old.gamma.val()));
+    out.beta = Param::from_tensor(put(new.beta.val(), old.beta.val()));
+    out.running_mean = burn::module::RunningState::new(put(new.running_mean.value(), old.running_mean.value()));
+    out.running_var = burn::module::RunningState::new(put(new.running_var.value(), old.running_var.value()));
+    out.epsilon = old.epsilon;
+    out.momentum = old.momentum;
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn widening_preserves_the_logits_and_adds_trainable_channels() {
+        let device = Device::flex();
+        let _exact = crate::nn::winograd::ModeGuard::new(crate::nn::winograd::Mode::Off);
+        let config = SegNetConfig { in_channels: 3, num_labels: 5, stages: [4, 6, 8, 8, 8] };
+        let mut net = SegNet::new(&config, &device).unwrap();
+        // Non-default statistics, as a trained network has.
+        for layer in net.encoder.iter_mut().flatten() {
+            let [c] = layer.bn.gamma.dims();
+            let values: Vec<f32> = (0..c).map(|i| 0.5 + 0.1 * i as f32).collect();
+            layer.bn.running_var = burn::module::RunningState::new(Tensor::from_floats(values.as_slice(), &device));
+            layer.bn.running_mean = burn::module::RunningState::new(Tensor::from_floats(values.as_slice(), &device).neg());
+        }
+        let x = Tensor::<4>::random([1, 3, 64, 64], burn::tensor::Distribution::Uniform(-2.0, 2.0), &device);
+        let want = net.forward(x.clone()).unwrap().into_data().try_to_vec::<f32>().unwrap();
+        let wide = net.widened([4, 12, 16, 24, 8], &device).unwrap();
+        assert_eq!(wide.stages(), [4, 12, 16, 24, 8]);
+        let got = wide.forward(x).unwrap().into_data().try_to_vec::<f32>().unwrap();
+        let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let worst = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(worst <= 1e-5 * scale.max(1.0), "widened logits differ by {worst} (scale {scale})");
+        // New channels have random incoming weights (they are not dead) and zero outgoing ones.
+        let w = wide.encoder[2][1].conv.weight.val().into_data().try_to_vec::<f32>().unwrap(); // [16, 16, 3, 3]
+        let row = |o: usize, i: usize| w[(o * 16 + i) * 9..(o * 16 + i) * 9 + 9].to_vec();
+        assert!(row(12, 3).iter().any(|v| *v != 0.0), "new output channel has incoming weights");
+        assert!(row(3, 12).iter().all(|v| *v == 0.0), "old output ignores the new input channel");
+        assert!(net.widened([2, 6, 8, 8, 8], &device).is_err(), "narrowing is refused");
     }
 }

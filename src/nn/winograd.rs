@@ -241,13 +241,14 @@ pub fn conv3x3(
     let t_n = b_n * per_image;
 
     // NCHW → NHWC, so that each pixel's channels are contiguous.
-    let mut xt = vec![0.0f32; x.len()];
+    let mut buffers = BUFFERS.with(|b| std::mem::take(&mut *b.borrow_mut()));
+    let mut xt = buffer(&mut buffers.xt, x.len());
     for b in 0..b_n {
         let range = b * c_n * h * w..(b + 1) * c_n * h * w;
         transpose(&x[range.clone()], c_n, h * w, &mut xt[range]);
     }
     // Input transform: V[ξ][t][c] = (Bᵀ d B)[ξ] for the α×α patch d of tile t.
-    let mut v = vec![0.0f32; a * a * t_n * c_n];
+    let v = buffer(&mut buffers.v, a * a * t_n * c_n);
     let v_ptr = SharedMut(v.as_mut_ptr());
     let bt = tile.bt();
     let input_tile = |t: usize, scratch: &mut [f32]| {
@@ -305,7 +306,7 @@ pub fn conv3x3(
     for_each_chunk(t_n, scratch_len, &input_tile);
 
     // α² gemms: M[ξ] = V[ξ] · U[ξ], [T, C]·[C, K].
-    let mut mm = vec![0.0f32; a * a * t_n * k_n];
+    let mm = buffer(&mut buffers.m, a * a * t_n * k_n);
     let m_ptr = SharedMut(mm.as_mut_ptr());
     let gemm_xi = |xi: usize| {
         let lhs = &v[xi * t_n * c_n..(xi + 1) * t_n * c_n];
@@ -339,7 +340,7 @@ pub fn conv3x3(
     for_each(a * a, &gemm_xi);
 
     // Output transform: Y = Aᵀ M A per tile, into NHWC, then NCHW.
-    let mut yt = vec![0.0f32; b_n * oh * ow * k_n];
+    let yt = buffer(&mut buffers.yt, b_n * oh * ow * k_n);
     let y_ptr = SharedMut(yt.as_mut_ptr());
     let at = tile.at();
     let output_tile = |t: usize, scratch: &mut [f32]| {
@@ -389,7 +390,6 @@ pub fn conv3x3(
         }
     };
     for_each_chunk(t_n, m * a * k_n + k_n, &output_tile);
-    drop(mm);
 
     let mut y = vec![0.0f32; b_n * k_n * oh * ow];
     let plane = oh * ow;
@@ -397,7 +397,30 @@ pub fn conv3x3(
         let range = b * plane * k_n..(b + 1) * plane * k_n;
         transpose(&yt[range.clone()], plane, k_n, &mut y[range]);
     }
+    BUFFERS.with(|b| *b.borrow_mut() = buffers);
     Some((y, [b_n, k_n, oh, ow]))
+}
+
+/// Work buffers kept between calls on a thread: large fresh allocations are fresh pages, and
+/// their first-touch page faults cost as much as the transforms themselves.
+#[derive(Default)]
+struct Buffers {
+    xt: Vec<f32>,
+    v: Vec<f32>,
+    m: Vec<f32>,
+    yt: Vec<f32>,
+}
+
+thread_local! {
+    static BUFFERS: RefCell<Buffers> = RefCell::new(Buffers::default());
+}
+
+/// `slot` resized to `len` (stale contents: every caller overwrites all of it).
+fn buffer(slot: &mut Vec<f32>, len: usize) -> &mut [f32] {
+    if slot.len() < len {
+        slot.resize(len, 0.0);
+    }
+    &mut slot[..len]
 }
 
 /// `dst = srcᵀ` for a row-major `[rows, cols]` `src`, in cache blocks, on rayon's pool natively.
