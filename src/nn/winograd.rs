@@ -242,7 +242,7 @@ pub fn conv3x3(
 
     // NCHW → NHWC, so that each pixel's channels are contiguous.
     let mut buffers = BUFFERS.with(|b| std::mem::take(&mut *b.borrow_mut()));
-    let mut xt = buffer(&mut buffers.xt, x.len());
+    let xt = buffer(&mut buffers.xt, x.len());
     for b in 0..b_n {
         let range = b * c_n * h * w..(b + 1) * c_n * h * w;
         transpose(&x[range.clone()], c_n, h * w, &mut xt[range]);
