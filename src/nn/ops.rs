@@ -159,17 +159,16 @@ pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
 /// [`conv2d`] with Winograd tiles no larger than `max` (F2's rounding error is a few times
 /// smaller than F4's: layers fed with large activations, such as SegNet's 0–255 pixels, use it).
 pub fn conv2d_capped(conv: &Conv2d, x: Tensor<4>, max: crate::nn::winograd::Tile) -> Tensor<4> {
-    match winograd_conv2d(conv, &x, max) {
-        Some(y) => y,
+    match winograd_plan(conv, &x, max) {
+        Some(plan) => winograd_conv2d(conv, x, plan),
         None => conv.forward(x),
     }
 }
 
-fn winograd_conv2d(
-    conv: &Conv2d,
-    x: &Tensor<4>,
-    max: crate::nn::winograd::Tile,
-) -> Option<Tensor<4>> {
+type WinogradPlan = (std::sync::Arc<crate::nn::winograd::Filters>, Option<Vec<f32>>, crate::nn::winograd::Conv3x3);
+
+/// Whether and how `conv` runs through [`crate::nn::winograd`] on `x` (`None`: burn's conv).
+fn winograd_plan(conv: &Conv2d, x: &Tensor<4>, max: crate::nn::winograd::Tile) -> Option<WinogradPlan> {
     use crate::nn::winograd::{self, Conv3x3, Filters};
     let mode = winograd::mode();
     if mode == winograd::Mode::Off {
@@ -187,10 +186,7 @@ fn winograd_conv2d(
         PaddingConfig2d::Valid => [0; 4],
         PaddingConfig2d::Same => return None,
     };
-    let geometry = Conv3x3 {
-        padding,
-        dilation: conv.dilation,
-    };
+    let geometry = Conv3x3 { padding, dilation: conv.dilation };
     let [k, c, _, _] = conv.weight.dims();
     let shape = x.dims();
     if shape[1] != c {
@@ -213,9 +209,25 @@ fn winograd_conv2d(
         Some(b) => Some(b.val().into_data().try_into_vec::<f32>().ok()?),
         None => None,
     };
-    let data = x.clone().into_data().try_into_vec::<f32>().ok()?;
-    let (y, out) = winograd::conv3x3(&data, shape, &filters, bias.as_deref(), geometry)?;
-    Some(Tensor::from_data(TensorData::new(y, out), &device))
+    Some((filters, bias, geometry))
+}
+
+/// Runs a [`winograd_plan`] on `x` (taken by value: a uniquely held flex tensor gives its buffer
+/// up without a copy).
+fn winograd_conv2d(conv: &Conv2d, x: Tensor<4>, (filters, bias, geometry): WinogradPlan) -> Tensor<4> {
+    let device = x.device();
+    let shape = x.dims();
+    let data = x.into_data();
+    // The plan checked the dtype, the channel count and the output size, so neither step fails;
+    // were one to, burn's convolution would run instead.
+    let y = data
+        .as_slice::<f32>()
+        .ok()
+        .and_then(|values| crate::nn::winograd::conv3x3(values, shape, &filters, bias.as_deref(), geometry));
+    match y {
+        Some((y, out)) => Tensor::from_data(TensorData::new(y, out), &device),
+        None => conv.forward(Tensor::from_data(data, &device)),
+    }
 }
 
 /// Whether `device` runs on one of burn's CPU backends.
