@@ -221,6 +221,18 @@ pub fn conv3x3(
     bias: Option<&[f32]>,
     geometry: Conv3x3,
 ) -> Option<(Vec<f32>, [usize; 4])> {
+    conv3x3_chunked(x, shape, filters, bias, geometry, MAX_PLANES_FLOATS)
+}
+
+/// [`conv3x3`] with chunks of tiles whose V and M planes hold at most `max_floats` each.
+fn conv3x3_chunked(
+    x: &[f32],
+    shape: [usize; 4],
+    filters: &Filters,
+    bias: Option<&[f32]>,
+    geometry: Conv3x3,
+    max_floats: usize,
+) -> Option<(Vec<f32>, [usize; 4])> {
     let [b_n, c_n, h, w] = shape;
     let k_n = filters.outputs;
     if c_n != filters.channels
@@ -247,149 +259,155 @@ pub fn conv3x3(
         let range = b * c_n * h * w..(b + 1) * c_n * h * w;
         transpose(&x[range.clone()], c_n, h * w, &mut xt[range]);
     }
-    // Input transform: V[ξ][t][c] = (Bᵀ d B)[ξ] for the α×α patch d of tile t.
-    let v = buffer(&mut buffers.v, a * a * t_n * c_n);
-    let v_ptr = SharedMut(v.as_mut_ptr());
-    let bt = tile.bt();
-    let input_tile = |t: usize, scratch: &mut [f32]| {
-        let (b, rest) = (t / per_image, t % per_image);
-        let (y0, _) = rows[rest / cols.len()];
-        let (x0, _) = cols[rest % cols.len()];
-        let image = &xt[b * c_n * h * w..(b + 1) * c_n * h * w];
-        // scratch: tmp [α][α][C] = Bᵀ · d (rows), computed column by column of d.
-        let tmp = &mut scratch[..a * a * c_n];
-        tmp.fill(0.0);
-        for r in 0..a {
-            let iy = (y0 + dh * r) as isize - pt as isize;
-            if iy < 0 || iy >= h as isize {
-                continue;
-            }
-            for s in 0..a {
-                let ix = (x0 + dw * s) as isize - pl as isize;
-                if ix < 0 || ix >= w as isize {
-                    continue;
-                }
-                let off = (iy as usize * w + ix as usize) * c_n;
-                let px = &image[off..off + c_n];
-                for i in 0..a {
-                    let coef = bt[i * a + r];
-                    if coef != 0.0 {
-                        let dst = &mut tmp[(i * a + s) * c_n..(i * a + s + 1) * c_n];
-                        for (d, &p) in dst.iter_mut().zip(px.iter()) {
-                            *d += coef * p;
-                        }
-                    }
-                }
-            }
-        }
-        // V[i][j] = Σ_s tmp[i][s] · Bᵀ[j][s]
-        for i in 0..a {
-            for j in 0..a {
-                let xi = i * a + j;
-                // SAFETY: tile t owns row t of every ξ plane; no other task writes it.
-                let dst =
-                    unsafe { std::slice::from_raw_parts_mut(v_ptr.at((xi * t_n + t) * c_n), c_n) };
-                dst.fill(0.0);
-                for s in 0..a {
-                    let coef = bt[j * a + s];
-                    if coef != 0.0 {
-                        let src = &tmp[(i * a + s) * c_n..(i * a + s + 1) * c_n];
-                        for (d, &p) in dst.iter_mut().zip(src) {
-                            *d += coef * p;
-                        }
-                    }
-                }
-            }
-        }
-    };
-    let scratch_len = a * a * c_n;
-    for_each_chunk(t_n, scratch_len, &input_tile);
-
-    // α² gemms: M[ξ] = V[ξ] · U[ξ], [T, C]·[C, K].
-    let mm = buffer(&mut buffers.m, a * a * t_n * k_n);
-    let m_ptr = SharedMut(mm.as_mut_ptr());
-    let gemm_xi = |xi: usize| {
-        let lhs = &v[xi * t_n * c_n..(xi + 1) * t_n * c_n];
-        let rhs = &filters.u[xi * c_n * k_n..(xi + 1) * c_n * k_n];
-        // SAFETY: plane ξ of M is written by this task only; the operands are row-major with
-        // the strides given, inside their slices.
-        unsafe {
-            gemm::gemm(
-                t_n,
-                k_n,
-                c_n,
-                m_ptr.at(xi * t_n * k_n),
-                1,
-                k_n as isize,
-                false,
-                lhs.as_ptr(),
-                1,
-                c_n as isize,
-                rhs.as_ptr(),
-                1,
-                k_n as isize,
-                0.0,
-                1.0,
-                false,
-                false,
-                false,
-                gemm::Parallelism::None,
-            );
-        }
-    };
-    for_each(a * a, &gemm_xi);
-
-    // Output transform: Y = Aᵀ M A per tile, into NHWC, then NCHW.
     let yt = buffer(&mut buffers.yt, b_n * oh * ow * k_n);
     let y_ptr = SharedMut(yt.as_mut_ptr());
-    let at = tile.at();
-    let output_tile = |t: usize, scratch: &mut [f32]| {
-        let (b, rest) = (t / per_image, t % per_image);
-        let (y0, ny) = rows[rest / cols.len()];
-        let (x0, nx) = cols[rest % cols.len()];
-        // tmp [m][α][K] = Aᵀ · M (rows)
-        let (tmp, out) = scratch.split_at_mut(m * a * k_n);
-        tmp.fill(0.0);
-        for r in 0..a {
-            for s in 0..a {
-                let src = &mm[((r * a + s) * t_n + t) * k_n..((r * a + s) * t_n + t + 1) * k_n];
-                for i in 0..m {
-                    let coef = at[i * a + r];
-                    if coef != 0.0 {
-                        let dst = &mut tmp[(i * a + s) * k_n..(i * a + s + 1) * k_n];
-                        for (d, &p) in dst.iter_mut().zip(src) {
-                            *d += coef * p;
-                        }
-                    }
-                }
-            }
-        }
-        let out = &mut out[..k_n];
-        for i in 0..ny {
-            for j in 0..nx {
-                match bias {
-                    Some(bias) => out.copy_from_slice(bias),
-                    None => out.fill(0.0),
+    // Tiles go through in chunks, so that V and M stay within MAX_PLANES_FLOATS (a 480×640
+    // reference SegNet layer would otherwise hold 300 MB of them).
+    let chunk = (max_floats / (a * a * c_n.max(k_n))).clamp(1, t_n);
+    for t0 in (0..t_n).step_by(chunk) {
+        let tc = chunk.min(t_n - t0);
+        // Input transform: V[ξ][t][c] = (Bᵀ d B)[ξ] for the α×α patch d of tile t0 + t.
+        let v = buffer(&mut buffers.v, a * a * tc * c_n);
+        let v_ptr = SharedMut(v.as_mut_ptr());
+        let bt = tile.bt();
+        let input_tile = |t: usize, scratch: &mut [f32]| {
+            let (b, rest) = ((t0 + t) / per_image, (t0 + t) % per_image);
+            let (y0, _) = rows[rest / cols.len()];
+            let (x0, _) = cols[rest % cols.len()];
+            let image = &xt[b * c_n * h * w..(b + 1) * c_n * h * w];
+            // scratch: tmp [α][α][C] = Bᵀ · d (rows), computed column by column of d.
+            let tmp = &mut scratch[..a * a * c_n];
+            tmp.fill(0.0);
+            for r in 0..a {
+                let iy = (y0 + dh * r) as isize - pt as isize;
+                if iy < 0 || iy >= h as isize {
+                    continue;
                 }
                 for s in 0..a {
-                    let coef = at[j * a + s];
-                    if coef != 0.0 {
-                        let src = &tmp[(i * a + s) * k_n..(i * a + s + 1) * k_n];
-                        for (d, &p) in out.iter_mut().zip(src) {
-                            *d += coef * p;
+                    let ix = (x0 + dw * s) as isize - pl as isize;
+                    if ix < 0 || ix >= w as isize {
+                        continue;
+                    }
+                    let off = (iy as usize * w + ix as usize) * c_n;
+                    let px = &image[off..off + c_n];
+                    for i in 0..a {
+                        let coef = bt[i * a + r];
+                        if coef != 0.0 {
+                            let dst = &mut tmp[(i * a + s) * c_n..(i * a + s + 1) * c_n];
+                            for (d, &p) in dst.iter_mut().zip(px.iter()) {
+                                *d += coef * p;
+                            }
                         }
                     }
                 }
-                let (yy, xx) = (y0 + dh * i, x0 + dw * j);
-                // SAFETY: output pixels of different tiles are disjoint.
-                let dst = unsafe {
-                    std::slice::from_raw_parts_mut(y_ptr.at(((b * oh + yy) * ow + xx) * k_n), k_n)
-                };
-                dst.copy_from_slice(out);
             }
-        }
-    };
-    for_each_chunk(t_n, m * a * k_n + k_n, &output_tile);
+            // V[i][j] = Σ_s tmp[i][s] · Bᵀ[j][s]
+            for i in 0..a {
+                for j in 0..a {
+                    let xi = i * a + j;
+                    // SAFETY: tile t owns row t of every ξ plane; no other task writes it.
+                    let dst =
+                        unsafe { std::slice::from_raw_parts_mut(v_ptr.at((xi * tc + t) * c_n), c_n) };
+                    dst.fill(0.0);
+                    for s in 0..a {
+                        let coef = bt[j * a + s];
+                        if coef != 0.0 {
+                            let src = &tmp[(i * a + s) * c_n..(i * a + s + 1) * c_n];
+                            for (d, &p) in dst.iter_mut().zip(src) {
+                                *d += coef * p;
+                            }
+                        }
+                    }
+                }
+            }
+        };
+        let scratch_len = a * a * c_n;
+        for_each_chunk(tc, scratch_len, &input_tile);
+
+        // α² gemms: M[ξ] = V[ξ] · U[ξ], [T, C]·[C, K].
+        let mm = buffer(&mut buffers.m, a * a * tc * k_n);
+        let m_ptr = SharedMut(mm.as_mut_ptr());
+        let gemm_xi = |xi: usize| {
+            let lhs = &v[xi * tc * c_n..(xi + 1) * tc * c_n];
+            let rhs = &filters.u[xi * c_n * k_n..(xi + 1) * c_n * k_n];
+            // SAFETY: plane ξ of M is written by this task only; the operands are row-major with
+            // the strides given, inside their slices.
+            unsafe {
+                gemm::gemm(
+                    tc,
+                    k_n,
+                    c_n,
+                    m_ptr.at(xi * tc * k_n),
+                    1,
+                    k_n as isize,
+                    false,
+                    lhs.as_ptr(),
+                    1,
+                    c_n as isize,
+                    rhs.as_ptr(),
+                    1,
+                    k_n as isize,
+                    0.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    gemm::Parallelism::None,
+                );
+            }
+        };
+        for_each(a * a, &gemm_xi);
+
+        // Output transform: Y = Aᵀ M A per tile, into NHWC (NCHW below).
+        let at = tile.at();
+        let output_tile = |t: usize, scratch: &mut [f32]| {
+            let (b, rest) = ((t0 + t) / per_image, (t0 + t) % per_image);
+            let (y0, ny) = rows[rest / cols.len()];
+            let (x0, nx) = cols[rest % cols.len()];
+            // tmp [m][α][K] = Aᵀ · M (rows)
+            let (tmp, out) = scratch.split_at_mut(m * a * k_n);
+            tmp.fill(0.0);
+            for r in 0..a {
+                for s in 0..a {
+                    let src = &mm[((r * a + s) * tc + t) * k_n..((r * a + s) * tc + t + 1) * k_n];
+                    for i in 0..m {
+                        let coef = at[i * a + r];
+                        if coef != 0.0 {
+                            let dst = &mut tmp[(i * a + s) * k_n..(i * a + s + 1) * k_n];
+                            for (d, &p) in dst.iter_mut().zip(src) {
+                                *d += coef * p;
+                            }
+                        }
+                    }
+                }
+            }
+            let out = &mut out[..k_n];
+            for i in 0..ny {
+                for j in 0..nx {
+                    match bias {
+                        Some(bias) => out.copy_from_slice(bias),
+                        None => out.fill(0.0),
+                    }
+                    for s in 0..a {
+                        let coef = at[j * a + s];
+                        if coef != 0.0 {
+                            let src = &tmp[(i * a + s) * k_n..(i * a + s + 1) * k_n];
+                            for (d, &p) in out.iter_mut().zip(src) {
+                                *d += coef * p;
+                            }
+                        }
+                    }
+                    let (yy, xx) = (y0 + dh * i, x0 + dw * j);
+                    // SAFETY: output pixels of different tiles are disjoint.
+                    let dst = unsafe {
+                        std::slice::from_raw_parts_mut(y_ptr.at(((b * oh + yy) * ow + xx) * k_n), k_n)
+                    };
+                    dst.copy_from_slice(out);
+                }
+            }
+        };
+        for_each_chunk(tc, m * a * k_n + k_n, &output_tile);
+    }
 
     let mut y = vec![0.0f32; b_n * k_n * oh * ow];
     let plane = oh * ow;
@@ -400,6 +418,9 @@ pub fn conv3x3(
     BUFFERS.with(|b| *b.borrow_mut() = buffers);
     Some((y, [b_n, k_n, oh, ow]))
 }
+
+/// Most floats the V and M planes of one chunk of tiles hold (16 MiB each).
+const MAX_PLANES_FLOATS: usize = 1 << 22;
 
 /// Work buffers kept between calls on a thread: large fresh allocations are fresh pages, and
 /// their first-touch page faults cost as much as the transforms themselves.
@@ -764,8 +785,12 @@ mod tests {
                 let bias = values(k_n, 200 + i as u64);
                 let filters = Filters::new(&w, k_n, shape[1], tile).unwrap();
                 let bias_opt = (i % 2 == 0).then_some(&bias[..]);
-                let (y, out) = conv3x3(&x, shape, &filters, bias_opt, g).unwrap();
                 let truth = direct(&x, shape, &w, k_n, bias_opt, g);
+                // One chunk of tiles, and chunks of one tile each.
+                let (y, out) = conv3x3(&x, shape, &filters, bias_opt, g).unwrap();
+                let (y1, _) = conv3x3_chunked(&x, shape, &filters, bias_opt, g, 1).unwrap();
+                let chunked = y1.iter().zip(&truth).map(|(a, b)| (*a as f64 - b).abs()).fold(0.0, f64::max);
+                assert!(chunked < 2e-5, "{tile:?} case {i}, one tile per chunk: max error {chunked}");
                 let [oh, ow] = g.output_size(shape[2], shape[3]).unwrap();
                 assert_eq!(out, [shape[0], k_n, oh, ow]);
                 let worst = y
