@@ -11,7 +11,8 @@
 //! | [`segnet`] | SegNet semantic segmentation |
 //! | [`estimate`] | the reference evaluation's estimate loop (PoseNet + k refiner iterations) |
 //! | [`reference`] | the reference quirks (pixel normalisation, mask planes, object-major heads) |
-//! | [`ops`] | resampling and pooling with exact PyTorch semantics |
+//! | [`ops`] | resampling and pooling with exact PyTorch semantics; `conv2d` (Winograd or burn) |
+//! | [`winograd`] | Winograd F(4×4/2×2, 3×3) convolutions for burn-flex inference |
 
 pub mod config;
 pub mod estimate;

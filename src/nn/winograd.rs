@@ -26,8 +26,8 @@ use std::task::{Context, Poll};
 /// Output tile size `m` of F(m×m, 3×3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Tile {
-    /// F(2×2, 3×3): 4×4 input tiles, 16 gemms, transforms with coefficients 0, ±1, ±½ (exact
-    /// in binary but for the ½).
+    /// F(2×2, 3×3): 4×4 input tiles, 16 gemms, transforms with coefficients 0, ±1, ±½ only
+    /// (all exact in binary).
     F2,
     /// F(4×4, 3×3): 6×6 input tiles, 36 gemms, coefficients up to 8 and 1/24: 2.25× fewer
     /// multiplications than F2 with a few times its rounding error.
