@@ -134,9 +134,12 @@ impl Filters {
         let g = tile.g();
         let (c_n, k_n) = (channels, outputs);
         let mut u = vec![0.0f32; a * a * c_n * k_n];
-        let mut gg = vec![0.0f32; a * 3];
-        for k in 0..k_n {
-            for c in 0..c_n {
+        let u_ptr = SharedMut(u.as_mut_ptr());
+        // Input channel c owns u[ξ][c][..] for every ξ; looping over k innermost keeps those
+        // writes contiguous (the transposed order cost ~0.8 s on the reference widths).
+        let channel = |c: usize| {
+            let mut gg = [0.0f32; 18];
+            for k in 0..k_n {
                 let w = &weight[(k * c_n + c) * 9..(k * c_n + c) * 9 + 9];
                 // gg = G · w (α×3)
                 for i in 0..a {
@@ -148,11 +151,13 @@ impl Filters {
                 for i in 0..a {
                     for j in 0..a {
                         let v: f32 = (0..3).map(|r| gg[i * 3 + r] * g[j * 3 + r]).sum();
-                        u[((i * a + j) * c_n + c) * k_n + k] = v;
+                        // SAFETY: index inside u; row (ξ, c) is written by this task only.
+                        unsafe { *u_ptr.at(((i * a + j) * c_n + c) * k_n + k) = v };
                     }
                 }
             }
-        }
+        };
+        for_each(c_n, &channel);
         Some(Self {
             tile,
             channels,
