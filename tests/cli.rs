@@ -13,15 +13,26 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-#[test]
-fn estimate_on_the_sample_with_its_masks() {
+/// A fresh scratch folder for one test.
+fn scratch(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("mf-cli-{tag}{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// `init-bundle` for the shared LM objects into `out` (untrained lite networks).
+fn init_bundle_at(out: &std::path::Path) {
     let objects = root().join("../shared/objects/lm");
     assert!(objects.is_dir(), "shared object models not found at {}", objects.display());
-    let dir = std::env::temp_dir().join(format!("mf-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let run = bin().args(["init-bundle", "--objects"]).arg(&objects).arg("--out").arg(out).output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+}
+
+#[test]
+fn estimate_on_the_sample_with_its_masks() {
+    let dir = scratch("");
     let model = dir.join("lite.mfb");
-    let out = bin().args(["init-bundle", "--objects"]).arg(&objects).arg("--out").arg(&model).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    init_bundle_at(&model);
     let s = root().join("samples/lmo-000003");
     let overlay = dir.join("overlay.png");
     // `estimate` on the sample's RGB and intrinsics with the given depth, model and extra flags.
@@ -107,14 +118,10 @@ fn render_then_export_a_sample_that_preprocess_reads() {
 #[test]
 fn compose_bundle_takes_sections_from_runs_and_checks_they_fit() {
     use maskedfusion::bundle::{Bundle, BundleBuilder, POSENET, REFINER, SEGNET};
-    let objects = root().join("../shared/objects/lm");
-    assert!(objects.is_dir(), "shared object models not found at {}", objects.display());
-    let dir = std::env::temp_dir().join(format!("mf-cli-compose-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("compose-");
     let (a, b) = (dir.join("a.mfb"), dir.join("b.mfb"));
     for p in [&a, &b] {
-        let out = bin().args(["init-bundle", "--objects"]).arg(&objects).arg("--out").arg(p).output().unwrap();
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        init_bundle_at(p);
     }
     let out = dir.join("c.mfb");
     let run = bin()
@@ -190,13 +197,9 @@ fn widen_segnet_keeps_the_logits_and_composes_onto_a_base() {
     use burn::prelude::*;
     use maskedfusion::bundle::{Bundle, POSENET, SEGNET};
     use maskedfusion::nn::SegNet;
-    let objects = root().join("../shared/objects/lm");
-    assert!(objects.is_dir(), "shared object models not found at {}", objects.display());
-    let dir = std::env::temp_dir().join(format!("mf-cli-widen-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("widen-");
     let (a, wide, composed) = (dir.join("a.mfb"), dir.join("wide.mfb"), dir.join("c.mfb"));
-    let out = bin().args(["init-bundle", "--objects"]).arg(&objects).arg("--out").arg(&a).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    init_bundle_at(&a);
     let run = bin().args(["widen-segnet", "--bundle"]).arg(&a).args(["--stages", "8,16,48,96,96", "--out"]).arg(&wide).output().unwrap();
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let narrow = bin().args(["widen-segnet", "--bundle"]).arg(&a).args(["--stages", "4,16,48,96,96", "--out"]).arg(dir.join("x.mfb")).output().unwrap();

@@ -165,10 +165,6 @@ impl Filters {
             u,
         })
     }
-
-    pub fn tile(&self) -> Tile {
-        self.tile
-    }
 }
 
 /// Tile origins along one output axis: with dilation `d` the outputs split into `d` phases
