@@ -13,6 +13,12 @@ use maskedfusion::nn::estimate::{EstimateInput, Refinement, estimate, image_tens
 use maskedfusion::nn::{NetConfig, PoseNet, PoseRefineNet, SegNet, winograd};
 use std::time::Instant;
 
+// As the CLI does (`maskedfusion::alloc`): glibc's malloc would fault the activations in afresh
+// on every pass.
+#[cfg(feature = "native")]
+#[global_allocator]
+static ALLOCATOR: maskedfusion::alloc::MiMalloc = maskedfusion::alloc::MiMalloc;
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     v[v.len() / 2]
@@ -71,6 +77,8 @@ fn bench(preset: &str, config: &NetConfig, backend: &str, device: &Device, runs:
 }
 
 fn main() {
+    #[cfg(feature = "native")]
+    maskedfusion::alloc::keep_freed_memory();
     let args: Vec<String> = std::env::args().collect();
     let runs = args.iter().position(|a| a == "--runs").and_then(|i| args.get(i + 1)).and_then(|s| s.parse().ok()).unwrap_or(10);
     let only: Vec<&str> =

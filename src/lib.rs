@@ -8,6 +8,8 @@
 //! (units, frames, quaternion order) are those of the design document and are stated on the
 //! types that carry them: metres, OpenCV camera frame, `x_cam = R·x_model + t`, quaternions (w, x, y, z).
 
+#[cfg(all(feature = "native", not(target_arch = "wasm32")))]
+pub mod alloc;
 pub mod bundle;
 pub mod camera;
 pub mod clock;
