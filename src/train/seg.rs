@@ -225,9 +225,13 @@ pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Resu
                 let (w, h) = (sample.rgb.width as usize, sample.rgb.height as usize);
                 if (lw as usize, lh as usize) == (w, h) {
                     let labels: Vec<u8> = raw.iter().map(|&v| if v < 256 { lut[v as usize] } else { 0 }).collect();
-                    let mut rgb = sample.rgb.data.clone();
-                    jitter_colours(&mut rgb, &config.augment, &mut rng);
-                    let (rgb, labels, pw, ph) = segnet_input(&rgb, &labels, w, h, factor);
+                    // Jitter at the network's resolution (factor² fewer pixels: the full-size jitter
+                    // was a sixth of a step). Colour changes are per-pixel affine, so the order
+                    // barely matters; Gaussian noise averaged by the f×f box filter has σ/f, so
+                    // that is what is added after it.
+                    let (mut rgb, labels, pw, ph) = segnet_input(&sample.rgb.data, &labels, w, h, factor);
+                    let augment = Augment { pixel_noise: config.augment.pixel_noise / factor as f32, ..config.augment };
+                    jitter_colours(&mut rgb, &augment, &mut rng);
                     let planes = normalize_rgb(&rgb, pw * ph).ok_or_else(|| Error::SizeMismatch("image".into()))?;
                     pending.push(SegImage { planes, labels: labels.iter().map(|&l| l as i64).collect(), weights: Vec::new(), width: pw, height: ph });
                 }
