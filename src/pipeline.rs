@@ -211,7 +211,7 @@ impl Estimator {
     /// This estimator's SegNet as a [`Segmenter`].
     pub fn segmenter(&self) -> Result<SegNetSegmenter<'_>> {
         match &self.segnet {
-            Some(segnet) => Ok(SegNetSegmenter { estimator: self, segnet }),
+            Some(segnet) => Ok(SegNetSegmenter { estimator: self, segnet, raw: false }),
             None => Err(Error::InvalidArgument("this model has no SegNet: supply masks".into())),
         }
     }
@@ -400,10 +400,31 @@ pub fn segnet_input(rgb: &[u8], labels: &[u8], w: usize, h: usize, factor: usize
 }
 
 /// The bundle's SegNet as a segmentation stage: one class map per frame, one mask per class.
+///
+/// Each class's pixels are cleaned of what cannot be that one object before the pipeline's own
+/// post-processing (3×3 median, 5×5 dilation): pixels whose 3-D point lies farther than the
+/// object's diameter from the mask's robust centre go ([`preprocess::depth_gate`]), then all but
+/// the largest 8-connected blob ([`preprocess::largest_component`]; a bundle's classes are one
+/// instance each). A SegNet that scatters its classes over the background otherwise widens the
+/// crop and feeds PoseNet foreign points. [`Self::raw`] keeps every labelled pixel (the released
+/// code's masks).
 pub struct SegNetSegmenter<'a> {
     estimator: &'a Estimator,
     segnet: &'a SegNet,
+    raw: bool,
 }
+
+impl SegNetSegmenter<'_> {
+    /// `true`: the masks are exactly SegNet's labels, without the depth gate and the largest-blob
+    /// selection.
+    pub fn raw(mut self, raw: bool) -> Self {
+        self.raw = raw;
+        self
+    }
+}
+
+/// Fewest points the depth gate keeps (below that it leaves a mask alone).
+const GATE_MIN_POINTS: usize = 50;
 
 impl Segmenter for SegNetSegmenter<'_> {
     async fn segment<'a>(&'a self, frame: &'a RgbdFrame) -> Result<Vec<ObjectMask>> {
@@ -444,7 +465,13 @@ impl Segmenter for SegNetSegmenter<'_> {
                 }
             }
             if any {
-                masks.push(ObjectMask { class, mask: Mask::new(w, h, data)? });
+                let mut mask = Mask::new(w, h, data)?;
+                if !self.raw {
+                    let depth = &frame.depth().data;
+                    mask = preprocess::depth_gate(&mask, depth, frame.intrinsics(), info.diameter as f32, GATE_MIN_POINTS);
+                    mask = preprocess::largest_component(&mask);
+                }
+                masks.push(ObjectMask { class, mask });
             }
         }
         Ok(masks)

@@ -8,7 +8,7 @@ use burn::prelude::*;
 use maskedfusion::bundle::{Bundle, BundleBuilder, ClassInfo, POSENET, REFINER, SEGNET};
 use maskedfusion::frame::{DepthImage, RgbImage, RgbdFrame};
 use maskedfusion::nn::{NetConfig, PoseNet, PoseRefineNet, SegNet};
-use maskedfusion::pipeline::{EstimateOptions, Estimator, ObjectMask, ProvidedMasks};
+use maskedfusion::pipeline::{EstimateOptions, Estimator, ObjectMask, ProvidedMasks, Segmenter};
 use maskedfusion::preprocess::{self, Mask};
 use maskedfusion::{camera::parse_intrinsics_json, weights};
 use std::path::PathBuf;
@@ -123,6 +123,44 @@ fn segnet_stage_runs_and_bundle_round_trips() {
     let seg = a.segmenter().unwrap();
     let r = a.estimate_poses_blocking(&frame, &seg, &o).unwrap();
     assert!(r.segmentation_ms > 0.0);
+    // Untrained SegNet: labels scattered over the frame, which is what the clean-up is for. Each
+    // cleaned mask is inside its raw one, a single 8-connected blob, and (depth gate) no pixel with
+    // a reading lies farther than the object's diameter from the raw mask's coordinate-wise median.
+    let raw = futures_lite::future::block_on(a.segmenter().unwrap().raw(true).segment(&frame)).unwrap();
+    let clean = futures_lite::future::block_on(seg.segment(&frame)).unwrap();
+    assert_eq!(raw.iter().map(|m| m.class).collect::<Vec<_>>(), clean.iter().map(|m| m.class).collect::<Vec<_>>());
+    assert!(!raw.is_empty());
+    let k = *frame.intrinsics();
+    let depth = &frame.depth().data;
+    let point = |i: usize| {
+        let z = depth[i] as f64;
+        [((i % w) as f64 - k.cx) * z / k.fx, ((i / w) as f64 - k.cy) * z / k.fy, z]
+    };
+    let mut pruned = 0;
+    for (r, c) in raw.iter().zip(&clean) {
+        let (rd, cd) = (r.mask.data(), c.mask.data());
+        assert!(cd.iter().zip(rd).all(|(&c, &r)| c == 0 || r != 0), "cleaned mask leaves its raw mask");
+        assert!(c.mask.count() > 0 && c.mask.count() <= r.mask.count());
+        pruned += r.mask.count() - c.mask.count();
+        assert!(preprocess::largest_component(&c.mask) == c.mask, "class {}: more than one blob", c.class);
+        let valid: Vec<usize> = (0..w * h).filter(|&i| rd[i] != 0 && depth[i] > 0.0).collect();
+        if valid.len() < 50 {
+            continue;
+        }
+        let mut centre = [0.0; 3];
+        for (axis, m) in centre.iter_mut().enumerate() {
+            let mut v: Vec<f64> = valid.iter().map(|&i| point(i)[axis]).collect();
+            v.sort_by(|a, b| a.total_cmp(b));
+            *m = v[v.len() / 2];
+        }
+        let diameter = a.classes()[c.class].diameter;
+        for i in (0..w * h).filter(|&i| cd[i] != 0 && depth[i] > 0.0) {
+            let p = point(i);
+            let d = ((p[0] - centre[0]).powi(2) + (p[1] - centre[1]).powi(2) + (p[2] - centre[2]).powi(2)).sqrt();
+            assert!(d <= diameter * (1.0 + 1e-4), "pixel {i} at {d} m from the centre (diameter {diameter})");
+        }
+    }
+    assert!(pruned > 0, "an untrained SegNet's scattered labels should lose pixels to the clean-up");
 }
 
 #[test]

@@ -5,6 +5,7 @@
 //! (The reference names the row map `xmap` and the column map `ymap`: x uses the *column*.)
 
 use super::bbox::BBox;
+use super::mask::Mask;
 use crate::camera::Intrinsics;
 use crate::error::{Error, Result};
 
@@ -76,4 +77,98 @@ pub fn backproject(
         cloud.push(p);
     }
     Ok(cloud)
+}
+
+/// `mask` without the pixels whose back-projected point (depth in metres, `depth` row-major at the
+/// mask's size) lies farther than `radius` from the mask's robust centre, the coordinate-wise
+/// median of its valid points (finite depth > 0). Pixels without a valid depth reading stay.
+///
+/// An object's visible surface points lie within its diameter of each other, so with `radius` =
+/// the diameter a mask that is mostly the object loses only what a segmenter labelled elsewhere
+/// in the scene (background blobs, another object's pixels a body away), which would otherwise
+/// widen the crop and add foreign points to the cloud. With fewer than `min_kept` points left it
+/// returns `mask` unchanged (too little to trust a centre).
+pub fn depth_gate(mask: &Mask, depth: &[f32], intrinsics: &Intrinsics, radius: f32, min_kept: usize) -> Mask {
+    let (w, h) = (mask.width(), mask.height());
+    if depth.len() != w * h || !(radius > 0.0) {
+        return mask.clone();
+    }
+    let (fx, fy, cx, cy) = (intrinsics.fx as f32, intrinsics.fy as f32, intrinsics.cx as f32, intrinsics.cy as f32);
+    let point = |i: usize| {
+        let z = depth[i];
+        let (u, v) = ((i % w) as f32, (i / w) as f32);
+        [(u - cx) * z / fx, (v - cy) * z / fy, z]
+    };
+    let valid: Vec<usize> =
+        (0..w * h).filter(|&i| mask.data()[i] != 0 && depth[i].is_finite() && depth[i] > 0.0).collect();
+    if valid.len() < min_kept.max(1) {
+        return mask.clone();
+    }
+    let mut centre = [0.0f32; 3];
+    for (axis, c) in centre.iter_mut().enumerate() {
+        let mut v: Vec<f32> = valid.iter().map(|&i| point(i)[axis]).collect();
+        let mid = v.len() / 2;
+        *c = *v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
+    }
+    let far = |i: usize| {
+        let p = point(i);
+        let d2: f32 = (0..3).map(|a| (p[a] - centre[a]) * (p[a] - centre[a])).sum();
+        d2 > radius * radius
+    };
+    let dropped = valid.iter().filter(|&&i| far(i)).count();
+    if dropped == 0 || valid.len() - dropped < min_kept.max(1) {
+        return mask.clone();
+    }
+    let mut data = mask.data().to_vec();
+    for &i in &valid {
+        if far(i) {
+            data[i] = 0;
+        }
+    }
+    Mask::new(w, h, data).unwrap_or_else(|_| mask.clone())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn depth_gate_drops_what_lies_beyond_the_radius() {
+        // 10×10 frame, f = 100 px, centre (5, 5). A 4×4 "object" at 1 m (points within 3 cm of each
+        // other), a 2×2 blob on a wall 1 m behind it, one pixel with no reading, one NaN.
+        let k = Intrinsics::new(100.0, 100.0, 5.0, 5.0).unwrap();
+        let (w, h) = (10, 10);
+        let mut depth = vec![0.0f32; w * h];
+        let mut data = vec![0u8; w * h];
+        for r in 3..7 {
+            for c in 3..7 {
+                depth[r * w + c] = 1.0;
+                data[r * w + c] = 255;
+            }
+        }
+        for r in 0..2 {
+            for c in 8..10 {
+                depth[r * w + c] = 2.0;
+                data[r * w + c] = 255;
+            }
+        }
+        data[9 * w] = 255; // no reading: stays
+        data[9 * w + 9] = 255;
+        depth[9 * w + 9] = f32::NAN; // invalid: stays
+        let mask = Mask::new(w, h, data.clone()).unwrap();
+        let gated = depth_gate(&mask, &depth, &k, 0.1, 4);
+        let mut want = data.clone();
+        for r in 0..2 {
+            for c in 8..10 {
+                want[r * w + c] = 0;
+            }
+        }
+        assert_eq!(gated.data(), &want[..]);
+        // A radius that covers the wall keeps everything; too few points left keeps the mask as is.
+        assert_eq!(depth_gate(&mask, &depth, &k, 2.0, 4), mask);
+        assert_eq!(depth_gate(&mask, &depth, &k, 0.1, 17), mask);
+        // Mismatched depth or a non-positive radius: unchanged.
+        assert_eq!(depth_gate(&mask, &depth[..50], &k, 0.1, 4), mask);
+        assert_eq!(depth_gate(&mask, &depth, &k, f32::NAN, 4), mask);
+    }
 }

@@ -123,9 +123,74 @@ pub fn postprocess(mask: &Mask) -> Mask {
     dilate_5x5(&median_3x3(mask))
 }
 
+/// The largest 8-connected component of `mask` (ties: the one met first in row-major order);
+/// an empty mask stays empty.
+///
+/// SegNet's label map of a frame holds each object once (LineMOD, and every class of a bundle, is
+/// one instance per class), but a weak SegNet also scatters small false blobs of that class over
+/// the background. Every blob widens the crop box and adds foreign points to the cloud, so the
+/// SegNet segmenter keeps the largest one (`SegNetSegmenter::all_components` turns that off).
+pub fn largest_component(mask: &Mask) -> Mask {
+    let (w, h) = (mask.width, mask.height);
+    // Component id per pixel (0 = outside or not yet visited), with a flood fill per component.
+    let mut id = vec![0u32; w * h];
+    let mut stack = Vec::new();
+    let (mut best, mut best_size, mut next) = (0u32, 0usize, 0u32);
+    for start in 0..w * h {
+        if mask.data[start] == 0 || id[start] != 0 {
+            continue;
+        }
+        next += 1;
+        id[start] = next;
+        stack.push(start);
+        let mut size = 0;
+        while let Some(p) = stack.pop() {
+            size += 1;
+            let (r, c) = (p / w, p % w);
+            for nr in r.saturating_sub(1)..(r + 2).min(h) {
+                for nc in c.saturating_sub(1)..(c + 2).min(w) {
+                    let q = nr * w + nc;
+                    if mask.data[q] != 0 && id[q] == 0 {
+                        id[q] = next;
+                        stack.push(q);
+                    }
+                }
+            }
+        }
+        if size > best_size {
+            (best, best_size) = (next, size);
+        }
+    }
+    let data = mask.data.iter().zip(&id).map(|(&v, &i)| if v != 0 && i == best { v } else { 0 }).collect();
+    Mask { width: w, height: h, data }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn largest_component_keeps_the_biggest_8_connected_blob() {
+        // A 3-pixel diagonal chain (one component under 8-connectivity), a 2×1 blob, a lone pixel.
+        #[rustfmt::skip]
+        let data = vec![
+            9, 0, 0, 0, 0, 0,
+            0, 9, 0, 0, 7, 7,
+            0, 0, 9, 0, 0, 0,
+            0, 0, 0, 0, 0, 5,
+        ];
+        let m = largest_component(&Mask::new(6, 4, data).unwrap());
+        assert_eq!(m.data(), &[9, 0, 0, 0, 0, 0, 0, 9, 0, 0, 0, 0, 0, 0, 9, 0, 0, 0, 0, 0, 0, 0, 0, 0]);
+        // Ties go to the first component in row-major order; values are kept as they were.
+        let tie = largest_component(&Mask::new(5, 1, vec![3, 3, 0, 4, 4]).unwrap());
+        assert_eq!(tie.data(), &[3, 3, 0, 0, 0]);
+        let empty = largest_component(&Mask::new(3, 2, vec![0; 6]).unwrap());
+        assert_eq!(empty.count(), 0);
+        // A ring is one component; its hole stays out.
+        let mut ring = vec![255u8; 25];
+        ring[12] = 0;
+        assert_eq!(largest_component(&Mask::new(5, 5, ring.clone()).unwrap()).data(), &ring[..]);
+    }
 
     #[test]
     fn median_removes_salt_and_keeps_blocks() {
