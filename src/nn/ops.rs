@@ -192,10 +192,10 @@ fn winograd_plan(conv: &Conv2d, x: &Tensor<4>, max: crate::nn::winograd::Tile) -
     if shape[1] != c {
         return None;
     }
-    let [oh, ow] = geometry.output_size(shape[2], shape[3])?;
+    geometry.output_size(shape[2], shape[3])?;
     let tile = match mode {
         winograd::Mode::Always(tile) => tile,
-        _ => winograd::choose(c, k, shape[0] * oh * ow, conv.dilation, max)?,
+        _ => winograd::choose(c, k, conv.dilation, max)?,
     };
     let make = || {
         let w = conv.weight.val().into_data().try_into_vec::<f32>().ok()?;
@@ -245,12 +245,13 @@ mod tests {
         use crate::nn::winograd::{self, Mode, ModeGuard, WeightCache};
         use burn::nn::conv::Conv2dConfig;
         let device = Device::flex();
-        // A dilated layer (F2), an undilated one with bias (F4), and a wide one over many pixels,
-        // which Auto leaves to burn-flex.
+        // Dilation 2 (F4), an undilated layer with bias (F4), dilation 4 (F2), and an 8-channel
+        // layer, which Auto leaves to burn-flex.
         let cases = [
             (32, 48, 2, 12, 17, false),
             (24, 40, 1, 13, 9, true),
-            (16, 16, 1, 120, 100, false),
+            (16, 24, 4, 30, 41, false),
+            (8, 16, 1, 40, 30, false),
         ];
         for (c, k, d, h, w, bias) in cases {
             let conv = Conv2dConfig::new([c, k], [3, 3])
@@ -283,7 +284,7 @@ mod tests {
                 assert!(worst < 1e-4, "c {c} k {k} d {d}: {worst}");
             }
             let expect_cached =
-                winograd::choose(c, k, 2 * h * w, [d, d], winograd::Tile::F4).is_some();
+                winograd::choose(c, k, [d, d], winograd::Tile::F4).is_some();
             assert_eq!(
                 cache.len(),
                 usize::from(expect_cached),

@@ -635,25 +635,20 @@ impl Drop for ModeGuard {
     }
 }
 
-/// The tile size [`Mode::Auto`] picks for `channels → outputs` over `pixels` output pixels (all
-/// images) at `dilation`, or `None` for burn-flex's own convolution. Measured on the reference
-/// layers (`cargo bench --bench networks` compares the whole networks with burn-flex's conv):
-/// * narrow layers over many pixels (64→64 at 2×120×160) are faster in burn-flex, whose direct
-///   paths suit them, than in any Winograd variant (the transforms dominate);
-/// * dilated layers tile each dilation phase separately; 15×20 outputs at dilation 4 leave
-///   phases of 4×5, where 4×4 tiles waste a third of their outputs, so they take F2;
-/// * everything else takes F4, unless the caller caps it at `max` = F2.
-pub fn choose(
-    channels: usize,
-    outputs: usize,
-    pixels: usize,
-    dilation: [usize; 2],
-    max: Tile,
-) -> Option<Tile> {
-    if channels * outputs <= 64 * 64 && pixels >= 10_000 {
+/// The tile size [`Mode::Auto`] picks for `channels → outputs` at `dilation`, or `None` for
+/// burn-flex's own convolution. Measured per layer (batch 1 and 2, the reference and lite
+/// layers, with the CLI's allocator; `cargo bench --bench networks` compares whole networks):
+/// * layers of at most 8 channels in or out (SegNet's first blocks) are faster in burn-flex's
+///   direct paths: transforms cost as much as their few multiplications;
+/// * dilation ≥ 4 takes F2: the reference's 15×20 outputs leave phases of 4×5 there, which 4×4
+///   tiles cover with a third wasted (F2 and F4 time the same); dilation 2 takes F4;
+/// * everything else takes F4 (also 64→64 at 2×120×160: 14 ms against burn-flex's 26 ms), unless
+///   the caller caps it at `max` = F2.
+pub fn choose(channels: usize, outputs: usize, dilation: [usize; 2], max: Tile) -> Option<Tile> {
+    if channels.min(outputs) <= 8 {
         return None;
     }
-    if dilation != [1, 1] || max == Tile::F2 {
+    if dilation[0] >= 4 || dilation[1] >= 4 || max == Tile::F2 {
         return Some(Tile::F2);
     }
     Some(Tile::F4)
