@@ -8,7 +8,7 @@ use crate::error::Result;
 use crate::nn::config::PoseNetConfig;
 use crate::pose::Pose;
 use crate::preprocess::crop::SplitMix64;
-use crate::preprocess::{self, BBox, DepthConvention};
+use crate::preprocess::{self, BBox, DepthConvention, Mask};
 
 /// Augmentation strengths.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -22,17 +22,23 @@ pub struct Augment {
     pub hue: f32,
     /// Gaussian pixel noise σ (0..255 scale).
     pub pixel_noise: f32,
+    /// Probability that a PoseNet example's mask is made ragged the way a SegNet at 1/4
+    /// resolution makes it ([`ragged_mask`]) before the crop; 0 = the annotated masks as they are.
+    /// The pipeline feeds PoseNet SegNet's masks, and MaskedFusion's CNN sees the mask itself.
+    #[serde(default)]
+    pub mask_noise: f32,
 }
 
 impl Default for Augment {
     fn default() -> Self {
         // DenseFusion's ColorJitter(0.2, 0.2, 0.2, 0.05) and noise_trans 0.03.
-        Self { noise_trans: 0.03, brightness: 0.2, contrast: 0.2, saturation: 0.2, hue: 0.05, pixel_noise: 4.0 }
+        Self { noise_trans: 0.03, brightness: 0.2, contrast: 0.2, saturation: 0.2, hue: 0.05, pixel_noise: 4.0, mask_noise: 0.0 }
     }
 }
 
 impl Augment {
-    pub const NONE: Augment = Augment { noise_trans: 0.0, brightness: 0.0, contrast: 0.0, saturation: 0.0, hue: 0.0, pixel_noise: 0.0 };
+    pub const NONE: Augment =
+        Augment { noise_trans: 0.0, brightness: 0.0, contrast: 0.0, saturation: 0.0, hue: 0.0, pixel_noise: 0.0, mask_noise: 0.0 };
 }
 
 /// One PoseNet training input with its targets.
@@ -108,6 +114,52 @@ pub fn jitter_colours(rgb: &mut [u8], aug: &Augment, rng: &mut SplitMix64) {
     }
 }
 
+/// Side of the blocks [`ragged_mask`] works in (SegNet's 1/4-resolution pixels).
+const RAGGED_BLOCK: usize = 4;
+
+/// `mask` as a weak SegNet at 1/4 resolution returns it: quantised to 4×4 blocks (a block is in
+/// when at least half its pixels are), then a random share (0–30 %) of its blocks dropped and a
+/// random share (0–30 %) of the blocks around it (within 3 blocks) added. The added blocks bring
+/// the neighbourhood's depth into the crop, as a ragged mask does. Never empty when `mask` is not
+/// (an all-dropped result keeps the quantised mask).
+pub fn ragged_mask(mask: &Mask, rng: &mut SplitMix64) -> Mask {
+    let (w, h) = (mask.width(), mask.height());
+    let b = RAGGED_BLOCK;
+    let (bw, bh) = (w.div_ceil(b), h.div_ceil(b));
+    let mut blocks = vec![false; bw * bh];
+    for (i, block) in blocks.iter_mut().enumerate() {
+        let (r0, c0) = ((i / bw) * b, (i % bw) * b);
+        let (r1, c1) = ((r0 + b).min(h), (c0 + b).min(w));
+        let inside = (r0..r1).flat_map(|r| (c0..c1).map(move |c| (r, c))).filter(|&(r, c)| mask.get(r, c)).count();
+        *block = 2 * inside >= (r1 - r0) * (c1 - c0) && inside > 0;
+    }
+    let quantised = blocks.clone();
+    let (drop, add) = (0.3 * rng.next_f64(), 0.3 * rng.next_f64());
+    let near = |i: usize| {
+        let (r, c) = ((i / bw) as isize, (i % bw) as isize);
+        (-3..=3).any(|dr| {
+            (-3..=3).any(|dc| {
+                let (nr, nc) = (r + dr, c + dc);
+                nr >= 0 && nc >= 0 && (nr as usize) < bh && (nc as usize) < bw && quantised[nr as usize * bw + nc as usize]
+            })
+        })
+    };
+    for i in 0..blocks.len() {
+        let roll = rng.next_f64();
+        if quantised[i] {
+            blocks[i] = roll >= drop;
+        } else if near(i) {
+            blocks[i] = roll < add;
+        }
+    }
+    if !blocks.iter().any(|&v| v) {
+        blocks = quantised;
+    }
+    let data = (0..w * h).map(|i| if blocks[(i / w / b) * bw + (i % w) / b] { 255 } else { 0 }).collect();
+    // Same size as `mask`, so this cannot fail; fall back to the input all the same.
+    Mask::new(w, h, data).unwrap_or_else(|_| mask.clone())
+}
+
 /// Builds the PoseNet example of `object` in `sample`; `None` when its mask has no usable pixel.
 #[allow(clippy::too_many_arguments)]
 pub fn pose_example(
@@ -126,7 +178,13 @@ pub fn pose_example(
     if object.mask.count() == 0 {
         return Ok(None);
     }
-    let mask = preprocess::postprocess(&object.mask);
+    let annotated = if aug.mask_noise > 0.0 && rng.next_f64() < aug.mask_noise as f64 {
+        let ragged = ragged_mask(&object.mask, rng);
+        if ragged.count() == 0 { object.mask.clone() } else { ragged }
+    } else {
+        object.mask.clone()
+    };
+    let mask = preprocess::postprocess(&annotated);
     let bbox = preprocess::linemod_bbox(preprocess::linemod_mask_to_bbox(&mask), h, w);
     if !bbox.fits(h, w) || bbox.height() % 8 != 0 || bbox.width() % 8 != 0 {
         return Ok(None);
@@ -171,6 +229,46 @@ pub fn pose_example(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ragged_masks_are_block_quantised_perturbations_of_the_mask() {
+        // A 40×24 disc-ish blob in a 64×48 frame.
+        let (w, h) = (64, 48);
+        let data: Vec<u8> = (0..w * h)
+            .map(|i| {
+                let (r, c) = ((i / w) as f32 - 20.0, (i % w) as f32 - 30.0);
+                if (r / 10.0).powi(2) + (c / 18.0).powi(2) <= 1.0 { 255 } else { 0 }
+            })
+            .collect();
+        let mask = Mask::new(w, h, data).unwrap();
+        let mut rng = SplitMix64::new(7);
+        let mut changed = 0;
+        for _ in 0..20 {
+            let m = ragged_mask(&mask, &mut rng);
+            assert!(m.count() > 0);
+            // Constant over each 4×4 block.
+            for r in 0..h {
+                for c in 0..w {
+                    assert_eq!(m.get(r, c), m.get(r - r % 4, c - c % 4), "({r}, {c})");
+                }
+            }
+            // Within 3 blocks (12 px) of the original, and overlapping it.
+            for r in 0..h {
+                for c in 0..w {
+                    if m.get(r, c) {
+                        let near = (r.saturating_sub(16)..(r + 16).min(h)).any(|rr| (c.saturating_sub(16)..(c + 16).min(w)).any(|cc| mask.get(rr, cc)));
+                        assert!(near, "({r}, {c}) is far from the mask");
+                    }
+                }
+            }
+            let inter = (0..h).flat_map(|r| (0..w).map(move |c| (r, c))).filter(|&(r, c)| m.get(r, c) && mask.get(r, c)).count();
+            assert!(inter * 2 > mask.count(), "keeps most of the object: {inter} of {}", mask.count());
+            changed += usize::from(m != mask);
+        }
+        assert!(changed >= 19, "perturbed: {changed} of 20");
+        // An empty mask stays empty (the example is skipped before this is called).
+        assert_eq!(ragged_mask(&Mask::new(8, 8, vec![0; 64]).unwrap(), &mut rng).count(), 0);
+    }
 
     #[test]
     fn jitter_keeps_outside_pixels_and_none_is_identity() {
