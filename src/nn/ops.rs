@@ -19,21 +19,65 @@ use burn::tensor::ops::MaxPoolOptions;
 /// Arithmetic is f32, as PyTorch's CPU kernel does for f32 tensors.
 fn bilinear_matrix(input: usize, output: usize, align_corners: bool) -> Vec<f32> {
     let mut m = vec![0.0f32; output * input];
+    for (o, (i0, i1, l0, l1)) in bilinear_taps(input, output, align_corners).into_iter().enumerate() {
+        m[o * input + i0] += l0;
+        m[o * input + i1] += l1;
+    }
+    m
+}
+
+/// The two source indices and weights of each output of [`bilinear_matrix`] (`i0 == i1` at the
+/// upper edge, where both weights apply to the same sample).
+fn bilinear_taps(input: usize, output: usize, align_corners: bool) -> Vec<(usize, usize, f32, f32)> {
     let scale = if align_corners {
         if output > 1 { (input as f32 - 1.0) / (output as f32 - 1.0) } else { 0.0 }
     } else {
         input as f32 / output as f32
     };
-    for o in 0..output {
-        let src = if align_corners { scale * o as f32 } else { (scale * (o as f32 + 0.5) - 0.5).max(0.0) };
-        let i0 = (src as usize).min(input - 1);
-        let i1 = if i0 + 1 < input { i0 + 1 } else { i0 };
-        let l1 = src - i0 as f32;
-        let l0 = 1.0 - l1;
-        m[o * input + i0] += l0;
-        m[o * input + i1] += l1;
+    (0..output)
+        .map(|o| {
+            let src = if align_corners { scale * o as f32 } else { (scale * (o as f32 + 0.5) - 0.5).max(0.0) };
+            let i0 = (src as usize).min(input - 1);
+            let i1 = if i0 + 1 < input { i0 + 1 } else { i0 };
+            let l1 = src - i0 as f32;
+            (i0, i1, 1.0 - l1, l1)
+        })
+        .collect()
+}
+
+/// [`resize_bilinear`] on the host, plane by plane (four taps per output, the row pass's order of
+/// the matrix path: along the width, then the height), for f32 inference on burn-flex, where the
+/// two matmuls and their transposing copies cost 2.5–3 ms per PSPNet up-block.
+fn resize_bilinear_host(x: Tensor<4>, out: [usize; 2], align_corners: bool) -> Tensor<4> {
+    let [b, c, h, w] = x.dims();
+    let [oh, ow] = out;
+    let device = x.device();
+    let data = x.into_data();
+    let Ok(src) = data.as_slice::<f32>() else {
+        let x = Tensor::<4>::from_data(data, &device);
+        return separable(x, bilinear_matrix(h, oh, align_corners), bilinear_matrix(w, ow, align_corners), out);
+    };
+    let rows = bilinear_taps(h, oh, align_corners);
+    let cols = bilinear_taps(w, ow, align_corners);
+    let mut y = vec![0.0f32; b * c * oh * ow];
+    let plane = |(src, dst): (&[f32], &mut [f32])| {
+        for (oy, &(y0, y1, wy0, wy1)) in rows.iter().enumerate() {
+            let (r0, r1) = (&src[y0 * w..(y0 + 1) * w], &src[y1 * w..(y1 + 1) * w]);
+            for (ox, &(x0, x1, wx0, wx1)) in cols.iter().enumerate() {
+                let a = wx0 * r0[x0] + wx1 * r0[x1];
+                let b = wx0 * r1[x0] + wx1 * r1[x1];
+                dst[oy * ow + ox] = wy0 * a + wy1 * b;
+            }
+        }
+    };
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        use rayon::prelude::*;
+        src.par_chunks(h * w).zip(y.par_chunks_mut(oh * ow)).for_each(plane);
     }
-    m
+    #[cfg(target_arch = "wasm32")]
+    src.chunks(h * w).zip(y.chunks_mut(oh * ow)).for_each(plane);
+    Tensor::from_data(TensorData::new(y, [b, c, oh, ow]), &device)
 }
 
 /// PyTorch's adaptive average pooling bins for one axis as an `[out, in]` matrix:
@@ -74,6 +118,10 @@ pub fn resize_bilinear(x: Tensor<4>, out: [usize; 2], align_corners: bool) -> Te
     if [h, w] == out {
         // Both conventions are the identity at equal size.
         return x;
+    }
+    let device = x.device();
+    if device == Device::flex() && !device.is_autodiff() && x.dtype() == burn::tensor::DType::F32 && h * w > 0 {
+        return resize_bilinear_host(x, out, align_corners);
     }
     let rows = bilinear_matrix(h, out[0], align_corners);
     let cols = bilinear_matrix(w, out[1], align_corners);
@@ -342,6 +390,22 @@ mod tests {
         let original = x.into_data().try_into_vec_as::<f32>().unwrap();
         let kept = a.iter().zip(&original).filter(|(u, o)| u == o && **u != 0.0).count();
         assert_eq!(kept, 2 * 3 * 4 * 3);
+    }
+
+    #[test]
+    fn host_bilinear_equals_the_matrix_path() {
+        // Both conventions, up and down, odd sizes, and a 1-pixel axis; the matrix path (ndarray,
+        // WebGPU, autodiff) is what the parity tests hold to PyTorch.
+        let device = Device::flex();
+        for (h, w, oh, ow, a) in [(15, 20, 30, 40, true), (15, 20, 1, 1, false), (6, 6, 15, 20, false), (7, 5, 3, 9, false), (1, 4, 2, 8, true)] {
+            let x = Tensor::<4>::random([2, 3, h, w], burn::tensor::Distribution::Default, &device);
+            let host = resize_bilinear(x.clone(), [oh, ow], a).into_data().try_into_vec_as::<f32>().unwrap();
+            let matrix = separable(x, bilinear_matrix(h, oh, a), bilinear_matrix(w, ow, a), [oh, ow]);
+            let matrix = matrix.into_data().try_into_vec_as::<f32>().unwrap();
+            assert_eq!(host.len(), 2 * 3 * oh * ow);
+            let worst = host.iter().zip(&matrix).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+            assert!(worst < 1e-6, "{h}x{w} -> {oh}x{ow} (align {a}): {worst}");
+        }
     }
 
     #[test]
