@@ -138,10 +138,85 @@ pub fn adaptive_avg_pool(x: Tensor<4>, out: [usize; 2]) -> Tensor<4> {
 
 /// Numerically stable log-softmax over `dim`: `x − max − log Σ exp(x − max)`.
 pub fn log_softmax<const D: usize>(x: Tensor<D>, dim: usize) -> Tensor<D> {
+    let device = x.device();
+    if device == Device::flex() && !device.is_autodiff() && x.dtype() == burn::tensor::DType::F32 && dim < D {
+        return log_softmax_host(x, dim);
+    }
     let max = x.clone().max_dim(dim).detach();
     let shifted = x - max;
     let lse = shifted.clone().exp().sum_dim(dim).log();
     shifted - lse
+}
+
+/// [`log_softmax`] on the host for f32 inference on burn-flex: one pass for the maxima, one for
+/// the sums, one for the output, per block of `[n, inner]` values (burn's six tensor ops took 3–4 ms on a
+/// 32×120×160 PSPNet embedding). Same formula, f32 throughout.
+fn log_softmax_host<const D: usize>(x: Tensor<D>, dim: usize) -> Tensor<D> {
+    let dims = x.dims();
+    let (n, inner) = (dims[dim], dims[dim + 1..].iter().product::<usize>());
+    let device = x.device();
+    let data = x.into_data();
+    let Ok(src) = data.as_slice::<f32>() else {
+        let x = Tensor::<D>::from_data(data, &device);
+        let max = x.clone().max_dim(dim);
+        let shifted = x - max;
+        let lse = shifted.clone().exp().sum_dim(dim).log();
+        return shifted - lse;
+    };
+    // Per position (outer, i): the maximum over the n values and log Σ exp(v − max), in chunks of
+    // positions (contiguous in both arrays); then the output plane by plane.
+    let positions = src.len() / n.max(1);
+    let (mut max, mut lse) = (vec![f32::NEG_INFINITY; positions], vec![0.0f32; positions]);
+    const CHUNK: usize = 1024;
+    let stats = |(c, (max, lse)): (usize, (&mut [f32], &mut [f32]))| {
+        let first = c * CHUNK;
+        // A chunk never crosses an outer block when inner is a multiple of CHUNK; otherwise split it.
+        let mut done = 0;
+        while done < max.len() {
+            let p = first + done;
+            let (o, i) = (p / inner, p % inner);
+            let len = (inner - i).min(max.len() - done);
+            let (m, l) = (&mut max[done..done + len], &mut lse[done..done + len]);
+            let at = |k: usize| &src[(o * n + k) * inner + i..(o * n + k) * inner + i + len];
+            for k in 0..n {
+                for (m, &v) in m.iter_mut().zip(at(k)) {
+                    *m = m.max(v);
+                }
+            }
+            for k in 0..n {
+                for ((l, &m), &v) in l.iter_mut().zip(m.iter()).zip(at(k)) {
+                    *l += (v - m).exp();
+                }
+            }
+            for l in l.iter_mut() {
+                *l = l.ln();
+            }
+            done += len;
+        }
+    };
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        use rayon::prelude::*;
+        max.par_chunks_mut(CHUNK).zip(lse.par_chunks_mut(CHUNK)).enumerate().for_each(stats);
+    }
+    #[cfg(target_arch = "wasm32")]
+    max.chunks_mut(CHUNK).zip(lse.chunks_mut(CHUNK)).enumerate().for_each(stats);
+    let mut y = vec![0.0f32; src.len()];
+    let output = |(p, dst): (usize, &mut [f32])| {
+        let o = p / n.max(1);
+        let (m, l) = (&max[o * inner..(o + 1) * inner], &lse[o * inner..(o + 1) * inner]);
+        for (((d, &v), &m), &l) in dst.iter_mut().zip(&src[p * inner..(p + 1) * inner]).zip(m).zip(l) {
+            *d = (v - m) - l;
+        }
+    };
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        use rayon::prelude::*;
+        y.par_chunks_mut(inner.max(1)).enumerate().for_each(output);
+    }
+    #[cfg(target_arch = "wasm32")]
+    y.chunks_mut(inner.max(1)).enumerate().for_each(output);
+    Tensor::from_data(TensorData::new(y, dims), &device)
 }
 
 /// A kernel-size-1 `Conv1d` over `x: [b, in, n]` as one matmul (`W[out, in] · x + bias`).
@@ -390,6 +465,23 @@ mod tests {
         let original = x.into_data().try_into_vec_as::<f32>().unwrap();
         let kept = a.iter().zip(&original).filter(|(u, o)| u == o && **u != 0.0).count();
         assert_eq!(kept, 2 * 3 * 4 * 3);
+    }
+
+    #[test]
+    fn host_log_softmax_equals_the_tensor_ops() {
+        // The tensor-op formula (ndarray, WebGPU, autodiff) against the host path, over each dim,
+        // with large offsets (stability) and an inner size above one chunk.
+        let device = Device::flex();
+        let x = Tensor::<4>::random([2, 5, 33, 40], burn::tensor::Distribution::Uniform(-30.0, 30.0), &device) + 1000.0;
+        for dim in 0..4 {
+            let host = log_softmax(x.clone(), dim).into_data().try_into_vec_as::<f32>().unwrap();
+            let max = x.clone().max_dim(dim);
+            let shifted = x.clone() - max;
+            let ops = (shifted.clone() - shifted.exp().sum_dim(dim).log()).into_data().try_into_vec_as::<f32>().unwrap();
+            let worst = host.iter().zip(&ops).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+            assert!(worst < 1e-4, "dim {dim}: {worst}");
+            assert!(host.iter().all(|v| v.is_finite() && *v <= 1e-6));
+        }
     }
 
     #[test]
