@@ -46,8 +46,9 @@ fn bilinear_taps(input: usize, output: usize, align_corners: bool) -> Vec<(usize
 }
 
 /// [`resize_bilinear`] on the host, plane by plane (four taps per output, the row pass's order of
-/// the matrix path: along the width, then the height), for f32 inference on burn-flex, where the
-/// two matmuls and their transposing copies cost 2.5–3 ms per PSPNet up-block.
+/// the matrix path: along the width, then the height), for f32 inference on burn-flex natively,
+/// where the two matmuls and their transposing copies cost 2.5–3 ms per PSPNet up-block (1.8 ms
+/// here). In wasm (one thread) both ways time the same, so it keeps the matrix path.
 fn resize_bilinear_host(x: Tensor<4>, out: [usize; 2], align_corners: bool) -> Tensor<4> {
     let [b, c, h, w] = x.dims();
     let [oh, ow] = out;
@@ -120,7 +121,7 @@ pub fn resize_bilinear(x: Tensor<4>, out: [usize; 2], align_corners: bool) -> Te
         return x;
     }
     let device = x.device();
-    if device == Device::flex() && !device.is_autodiff() && x.dtype() == burn::tensor::DType::F32 && h * w > 0 {
+    if cfg!(not(target_arch = "wasm32")) && device == Device::flex() && !device.is_autodiff() && x.dtype() == burn::tensor::DType::F32 && h * w > 0 {
         return resize_bilinear_host(x, out, align_corners);
     }
     let rows = bilinear_matrix(h, out[0], align_corners);
@@ -139,7 +140,7 @@ pub fn adaptive_avg_pool(x: Tensor<4>, out: [usize; 2]) -> Tensor<4> {
 /// Numerically stable log-softmax over `dim`: `x − max − log Σ exp(x − max)`.
 pub fn log_softmax<const D: usize>(x: Tensor<D>, dim: usize) -> Tensor<D> {
     let device = x.device();
-    if device == Device::flex() && !device.is_autodiff() && x.dtype() == burn::tensor::DType::F32 && dim < D {
+    if cfg!(not(target_arch = "wasm32")) && device == Device::flex() && !device.is_autodiff() && x.dtype() == burn::tensor::DType::F32 && dim < D {
         return log_softmax_host(x, dim);
     }
     let max = x.clone().max_dim(dim).detach();
@@ -148,7 +149,8 @@ pub fn log_softmax<const D: usize>(x: Tensor<D>, dim: usize) -> Tensor<D> {
     shifted - lse
 }
 
-/// [`log_softmax`] on the host for f32 inference on burn-flex: one pass for the maxima, one for
+/// [`log_softmax`] on the host for f32 inference on burn-flex natively (wasm keeps the tensor ops,
+/// which time the same there): one pass for the maxima, one for
 /// the sums, one for the output, per block of `[n, inner]` values (burn's six tensor ops took 3–4 ms on a
 /// 32×120×160 PSPNet embedding). Same formula, f32 throughout.
 fn log_softmax_host<const D: usize>(x: Tensor<D>, dim: usize) -> Tensor<D> {
