@@ -426,6 +426,13 @@ impl SegNetSegmenter<'_> {
 /// Fewest points the depth gate keeps (below that it leaves a mask alone).
 const GATE_MIN_POINTS: usize = 50;
 
+/// The clean-up [`SegNetSegmenter`] applies to one class's mask in `frame`: the depth gate at the
+/// object's `diameter` (m), then the largest 8-connected blob.
+pub fn clean_segnet_mask(mask: &Mask, frame: &RgbdFrame, diameter: f64) -> Mask {
+    let gated = preprocess::depth_gate(mask, &frame.depth().data, frame.intrinsics(), diameter as f32, GATE_MIN_POINTS);
+    preprocess::largest_component(&gated)
+}
+
 impl Segmenter for SegNetSegmenter<'_> {
     async fn segment<'a>(&'a self, frame: &'a RgbdFrame) -> Result<Vec<ObjectMask>> {
         let (w, h) = (frame.width() as usize, frame.height() as usize);
@@ -465,12 +472,8 @@ impl Segmenter for SegNetSegmenter<'_> {
                 }
             }
             if any {
-                let mut mask = Mask::new(w, h, data)?;
-                if !self.raw {
-                    let depth = &frame.depth().data;
-                    mask = preprocess::depth_gate(&mask, depth, frame.intrinsics(), info.diameter as f32, GATE_MIN_POINTS);
-                    mask = preprocess::largest_component(&mask);
-                }
+                let mask = Mask::new(w, h, data)?;
+                let mask = if self.raw { mask } else { clean_segnet_mask(&mask, frame, info.diameter) };
                 masks.push(ObjectMask { class, mask });
             }
         }

@@ -8,7 +8,7 @@ use burn::prelude::*;
 use maskedfusion::bundle::{Bundle, BundleBuilder, ClassInfo, POSENET, REFINER, SEGNET};
 use maskedfusion::frame::{DepthImage, RgbImage, RgbdFrame};
 use maskedfusion::nn::{NetConfig, PoseNet, PoseRefineNet, SegNet};
-use maskedfusion::pipeline::{EstimateOptions, Estimator, ObjectMask, ProvidedMasks, Segmenter};
+use maskedfusion::pipeline::{EstimateOptions, Estimator, ObjectMask, ProvidedMasks, Segmenter, clean_segnet_mask};
 use maskedfusion::preprocess::{self, Mask};
 use maskedfusion::{camera::parse_intrinsics_json, weights};
 use std::path::PathBuf;
@@ -123,44 +123,75 @@ fn segnet_stage_runs_and_bundle_round_trips() {
     let seg = a.segmenter().unwrap();
     let r = a.estimate_poses_blocking(&frame, &seg, &o).unwrap();
     assert!(r.segmentation_ms > 0.0);
-    // Untrained SegNet: labels scattered over the frame, which is what the clean-up is for. Each
-    // cleaned mask is inside its raw one, a single 8-connected blob, and (depth gate) no pixel with
-    // a reading lies farther than the object's diameter from the raw mask's coordinate-wise median.
+    // Whatever an untrained SegNet labels (random weights: possibly nothing), the default masks are
+    // the raw ones cleaned, class by class.
     let raw = futures_lite::future::block_on(a.segmenter().unwrap().raw(true).segment(&frame)).unwrap();
     let clean = futures_lite::future::block_on(seg.segment(&frame)).unwrap();
     assert_eq!(raw.iter().map(|m| m.class).collect::<Vec<_>>(), clean.iter().map(|m| m.class).collect::<Vec<_>>());
-    assert!(!raw.is_empty());
-    let k = *frame.intrinsics();
+    for (r, c) in raw.iter().zip(&clean) {
+        assert!(clean_segnet_mask(&r.mask, &frame, a.classes()[r.class].diameter) == c.mask, "class {}", c.class);
+    }
+}
+
+#[test]
+fn segnet_mask_clean_up_keeps_the_object_and_drops_scattered_blobs() {
+    let device = Device::flex();
+    let est = Estimator::from_bundle(&Bundle::from_bytes(&lite_bundle(&device)).unwrap(), Device::flex()).unwrap();
+    let (frame, labels) = sample_frame();
+    let (w, h) = (frame.width() as usize, frame.height() as usize);
     let depth = &frame.depth().data;
+    let k = *frame.intrinsics();
     let point = |i: usize| {
         let z = depth[i] as f64;
         [((i % w) as f64 - k.cx) * z / k.fx, ((i / w) as f64 - k.cy) * z / k.fy, z]
     };
-    let mut pruned = 0;
-    for (r, c) in raw.iter().zip(&clean) {
-        let (rd, cd) = (r.mask.data(), c.mask.data());
-        assert!(cd.iter().zip(rd).all(|(&c, &r)| c == 0 || r != 0), "cleaned mask leaves its raw mask");
-        assert!(c.mask.count() > 0 && c.mask.count() <= r.mask.count());
-        pruned += r.mask.count() - c.mask.count();
-        assert!(preprocess::largest_component(&c.mask) == c.mask, "class {}: more than one blob", c.class);
-        let valid: Vec<usize> = (0..w * h).filter(|&i| rd[i] != 0 && depth[i] > 0.0).collect();
-        if valid.len() < 50 {
+    let mut checked = 0;
+    for (class, info) in est.classes().iter().enumerate() {
+        let object = Mask::from_labels(w, h, &labels, info.obj_id as u8).unwrap();
+        if object.count() < 500 {
             continue;
         }
+        // The annotated object plus 40 scattered 6×6 blocks (a weak SegNet's false positives).
+        let mut data = object.data().to_vec();
+        let mut seed = 0x2545_F491_4F6C_DD1Du64 ^ class as u64;
+        for _ in 0..40 {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            let (r0, c0) = ((seed % (h as u64 - 6)) as usize, ((seed >> 32) % (w as u64 - 6)) as usize);
+            for r in r0..r0 + 6 {
+                for c in c0..c0 + 6 {
+                    data[r * w + c] = 255;
+                }
+            }
+        }
+        let noisy = Mask::new(w, h, data).unwrap();
+        let cleaned = clean_segnet_mask(&noisy, &frame, info.diameter);
+        let (nd, cd, od) = (noisy.data(), cleaned.data(), object.data());
+        // Inside the noisy mask, one 8-connected blob, most of the object kept, the blobs gone.
+        assert!(cd.iter().zip(nd).all(|(&c, &n)| c == 0 || n != 0), "{}: leaves the mask", info.name);
+        assert!(preprocess::largest_component(&cleaned) == cleaned, "{}: more than one blob", info.name);
+        let kept = cd.iter().zip(od).filter(|(c, o)| **c != 0 && **o != 0).count();
+        assert!(kept * 10 >= object.count() * 8, "{}: kept {kept} of {} object pixels", info.name, object.count());
+        let foreign = cd.iter().zip(od).filter(|(c, o)| **c != 0 && **o == 0).count();
+        let added = noisy.count() - object.count();
+        assert!(foreign * 4 < added, "{}: {foreign} of {added} scattered pixels survive", info.name);
+        // Depth gate: no pixel with a reading beyond a diameter of the noisy mask's median point.
+        let valid: Vec<usize> = (0..w * h).filter(|&i| nd[i] != 0 && depth[i] > 0.0).collect();
         let mut centre = [0.0; 3];
         for (axis, m) in centre.iter_mut().enumerate() {
             let mut v: Vec<f64> = valid.iter().map(|&i| point(i)[axis]).collect();
             v.sort_by(|a, b| a.total_cmp(b));
             *m = v[v.len() / 2];
         }
-        let diameter = a.classes()[c.class].diameter;
         for i in (0..w * h).filter(|&i| cd[i] != 0 && depth[i] > 0.0) {
             let p = point(i);
             let d = ((p[0] - centre[0]).powi(2) + (p[1] - centre[1]).powi(2) + (p[2] - centre[2]).powi(2)).sqrt();
-            assert!(d <= diameter * (1.0 + 1e-4), "pixel {i} at {d} m from the centre (diameter {diameter})");
+            assert!(d <= info.diameter * (1.0 + 1e-4), "{}: pixel {i} at {d} m (diameter {})", info.name, info.diameter);
         }
+        checked += 1;
     }
-    assert!(pruned > 0, "an untrained SegNet's scattered labels should lose pixels to the clean-up");
+    assert!(checked >= 2, "the sample frame should hold at least two posable objects, found {checked}");
 }
 
 #[test]
