@@ -49,7 +49,9 @@ fn bilinear_taps(input: usize, output: usize, align_corners: bool) -> Vec<(usize
 /// the matrix path: along the width, then the height), for f32 inference on burn-flex natively,
 /// where the two matmuls and their transposing copies cost 2.5–3 ms per PSPNet up-block (1.8 ms
 /// here). In wasm (one thread) both ways time the same, so it keeps the matrix path.
+#[cfg(not(target_arch = "wasm32"))]
 fn resize_bilinear_host(x: Tensor<4>, out: [usize; 2], align_corners: bool) -> Tensor<4> {
+    use rayon::prelude::*;
     let [b, c, h, w] = x.dims();
     let [oh, ow] = out;
     let device = x.device();
@@ -71,13 +73,7 @@ fn resize_bilinear_host(x: Tensor<4>, out: [usize; 2], align_corners: bool) -> T
             }
         }
     };
-    #[cfg(not(target_arch = "wasm32"))]
-    {
-        use rayon::prelude::*;
-        src.par_chunks(h * w).zip(y.par_chunks_mut(oh * ow)).for_each(plane);
-    }
-    #[cfg(target_arch = "wasm32")]
-    src.chunks(h * w).zip(y.chunks_mut(oh * ow)).for_each(plane);
+    src.par_chunks(h * w).zip(y.par_chunks_mut(oh * ow)).for_each(plane);
     Tensor::from_data(TensorData::new(y, [b, c, oh, ow]), &device)
 }
 
@@ -120,8 +116,8 @@ pub fn resize_bilinear(x: Tensor<4>, out: [usize; 2], align_corners: bool) -> Te
         // Both conventions are the identity at equal size.
         return x;
     }
-    let device = x.device();
-    if cfg!(not(target_arch = "wasm32")) && device == Device::flex() && !device.is_autodiff() && x.dtype() == burn::tensor::DType::F32 && h * w > 0 {
+    #[cfg(not(target_arch = "wasm32"))]
+    if flex_inference(&x) && h * w > 0 {
         return resize_bilinear_host(x, out, align_corners);
     }
     let rows = bilinear_matrix(h, out[0], align_corners);
@@ -137,12 +133,24 @@ pub fn adaptive_avg_pool(x: Tensor<4>, out: [usize; 2]) -> Tensor<4> {
     separable(x, rows, cols, out)
 }
 
+/// Whether `x` is an f32 tensor for inference on burn-flex (no autodiff), which the host kernels
+/// of this module ([`winograd`](crate::nn::winograd), resize, log-softmax) compute directly.
+fn flex_inference<const D: usize>(x: &Tensor<D>) -> bool {
+    let device = x.device();
+    device == Device::flex() && !device.is_autodiff() && x.dtype() == burn::tensor::DType::F32
+}
+
 /// Numerically stable log-softmax over `dim`: `x − max − log Σ exp(x − max)`.
 pub fn log_softmax<const D: usize>(x: Tensor<D>, dim: usize) -> Tensor<D> {
-    let device = x.device();
-    if cfg!(not(target_arch = "wasm32")) && device == Device::flex() && !device.is_autodiff() && x.dtype() == burn::tensor::DType::F32 && dim < D {
+    #[cfg(not(target_arch = "wasm32"))]
+    if flex_inference(&x) && dim < D {
         return log_softmax_host(x, dim);
     }
+    log_softmax_ops(x, dim)
+}
+
+/// [`log_softmax`] in tensor ops (every backend; autodiff through it).
+fn log_softmax_ops<const D: usize>(x: Tensor<D>, dim: usize) -> Tensor<D> {
     let max = x.clone().max_dim(dim).detach();
     let shifted = x - max;
     let lse = shifted.clone().exp().sum_dim(dim).log();
@@ -153,17 +161,14 @@ pub fn log_softmax<const D: usize>(x: Tensor<D>, dim: usize) -> Tensor<D> {
 /// which time the same there): one pass for the maxima, one for
 /// the sums, one for the output, per block of `[n, inner]` values (burn's six tensor ops took 3–4 ms on a
 /// 32×120×160 PSPNet embedding). Same formula, f32 throughout.
+#[cfg(not(target_arch = "wasm32"))]
 fn log_softmax_host<const D: usize>(x: Tensor<D>, dim: usize) -> Tensor<D> {
     let dims = x.dims();
     let (n, inner) = (dims[dim], dims[dim + 1..].iter().product::<usize>());
     let device = x.device();
     let data = x.into_data();
     let Ok(src) = data.as_slice::<f32>() else {
-        let x = Tensor::<D>::from_data(data, &device);
-        let max = x.clone().max_dim(dim);
-        let shifted = x - max;
-        let lse = shifted.clone().exp().sum_dim(dim).log();
-        return shifted - lse;
+        return log_softmax_ops(Tensor::<D>::from_data(data, &device), dim);
     };
     // Per position (outer, i): the maximum over the n values and log Σ exp(v − max), in chunks of
     // positions (contiguous in both arrays); then the output plane by plane.
@@ -196,13 +201,8 @@ fn log_softmax_host<const D: usize>(x: Tensor<D>, dim: usize) -> Tensor<D> {
             done += len;
         }
     };
-    #[cfg(not(target_arch = "wasm32"))]
-    {
-        use rayon::prelude::*;
-        max.par_chunks_mut(CHUNK).zip(lse.par_chunks_mut(CHUNK)).enumerate().for_each(stats);
-    }
-    #[cfg(target_arch = "wasm32")]
-    max.chunks_mut(CHUNK).zip(lse.chunks_mut(CHUNK)).enumerate().for_each(stats);
+    use rayon::prelude::*;
+    max.par_chunks_mut(CHUNK).zip(lse.par_chunks_mut(CHUNK)).enumerate().for_each(stats);
     let mut y = vec![0.0f32; src.len()];
     let output = |(p, dst): (usize, &mut [f32])| {
         let o = p / n.max(1);
@@ -211,13 +211,7 @@ fn log_softmax_host<const D: usize>(x: Tensor<D>, dim: usize) -> Tensor<D> {
             *d = (v - m) - l;
         }
     };
-    #[cfg(not(target_arch = "wasm32"))]
-    {
-        use rayon::prelude::*;
-        y.par_chunks_mut(inner.max(1)).enumerate().for_each(output);
-    }
-    #[cfg(target_arch = "wasm32")]
-    y.chunks_mut(inner.max(1)).enumerate().for_each(output);
+    y.par_chunks_mut(inner.max(1)).enumerate().for_each(output);
     Tensor::from_data(TensorData::new(y, dims), &device)
 }
 
@@ -299,8 +293,7 @@ fn winograd_plan(conv: &Conv2d, x: &Tensor<4>, max: crate::nn::winograd::Tile) -
     if mode == winograd::Mode::Off {
         return None;
     }
-    let device = x.device();
-    if device != Device::flex() || device.is_autodiff() || x.dtype() != burn::tensor::DType::F32 {
+    if !flex_inference(x) {
         return None;
     }
     if conv.kernel_size != [3, 3] || conv.stride != [1, 1] || conv.groups != 1 {
@@ -477,9 +470,7 @@ mod tests {
         let x = Tensor::<4>::random([2, 5, 33, 40], burn::tensor::Distribution::Uniform(-30.0, 30.0), &device) + 1000.0;
         for dim in 0..4 {
             let host = log_softmax(x.clone(), dim).into_data().try_into_vec_as::<f32>().unwrap();
-            let max = x.clone().max_dim(dim);
-            let shifted = x.clone() - max;
-            let ops = (shifted.clone() - shifted.exp().sum_dim(dim).log()).into_data().try_into_vec_as::<f32>().unwrap();
+            let ops = log_softmax_ops(x.clone(), dim).into_data().try_into_vec_as::<f32>().unwrap();
             let worst = host.iter().zip(&ops).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
             assert!(worst < 1e-4, "dim {dim}: {worst}");
             assert!(host.iter().all(|v| v.is_finite() && *v <= 1e-6));

@@ -94,36 +94,38 @@ pub fn depth_gate(mask: &Mask, depth: &[f32], intrinsics: &Intrinsics, radius: f
         return mask.clone();
     }
     let (fx, fy, cx, cy) = (intrinsics.fx as f32, intrinsics.fy as f32, intrinsics.cx as f32, intrinsics.cy as f32);
-    let point = |i: usize| {
-        let z = depth[i];
-        let (u, v) = ((i % w) as f32, (i / w) as f32);
-        [(u - cx) * z / fx, (v - cy) * z / fy, z]
-    };
-    let valid: Vec<usize> =
-        (0..w * h).filter(|&i| mask.data()[i] != 0 && depth[i].is_finite() && depth[i] > 0.0).collect();
-    if valid.len() < min_kept.max(1) {
+    // Each valid pixel's point, computed once.
+    let points: Vec<(usize, [f32; 3])> = (0..w * h)
+        .filter(|&i| mask.data()[i] != 0 && depth[i].is_finite() && depth[i] > 0.0)
+        .map(|i| {
+            let (z, u, v) = (depth[i], (i % w) as f32, (i / w) as f32);
+            (i, [(u - cx) * z / fx, (v - cy) * z / fy, z])
+        })
+        .collect();
+    let min_kept = min_kept.max(1);
+    if points.len() < min_kept {
         return mask.clone();
     }
     let mut centre = [0.0f32; 3];
+    let mut axis_values = vec![0.0f32; points.len()];
     for (axis, c) in centre.iter_mut().enumerate() {
-        let mut v: Vec<f32> = valid.iter().map(|&i| point(i)[axis]).collect();
-        let mid = v.len() / 2;
-        *c = *v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
+        for (v, (_, p)) in axis_values.iter_mut().zip(&points) {
+            *v = p[axis];
+        }
+        let mid = axis_values.len() / 2;
+        *c = *axis_values.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
     }
-    let far = |i: usize| {
-        let p = point(i);
-        let d2: f32 = (0..3).map(|a| (p[a] - centre[a]) * (p[a] - centre[a])).sum();
-        d2 > radius * radius
-    };
-    let dropped = valid.iter().filter(|&&i| far(i)).count();
-    if dropped == 0 || valid.len() - dropped < min_kept.max(1) {
+    let far: Vec<usize> = points
+        .iter()
+        .filter(|(_, p)| (0..3).map(|a| (p[a] - centre[a]) * (p[a] - centre[a])).sum::<f32>() > radius * radius)
+        .map(|&(i, _)| i)
+        .collect();
+    if far.is_empty() || points.len() - far.len() < min_kept {
         return mask.clone();
     }
     let mut data = mask.data().to_vec();
-    for &i in &valid {
-        if far(i) {
-            data[i] = 0;
-        }
+    for i in far {
+        data[i] = 0;
     }
     Mask::new(w, h, data).unwrap_or_else(|_| mask.clone())
 }

@@ -120,8 +120,9 @@ const RAGGED_BLOCK: usize = 4;
 /// `mask` as a weak SegNet at 1/4 resolution returns it: quantised to 4×4 blocks (a block is in
 /// when at least half its pixels are), then a random share (0–30 %) of its blocks dropped and a
 /// random share (0–30 %) of the blocks around it (within 3 blocks) added. The added blocks bring
-/// the neighbourhood's depth into the crop, as a ragged mask does. Never empty when `mask` is not
-/// (an all-dropped result keeps the quantised mask).
+/// the neighbourhood's depth into the crop, as a ragged mask does. An all-dropped result keeps
+/// the quantised mask; that is empty only when no block is half covered (a thin sliver), and the
+/// training example then keeps its annotated mask.
 pub fn ragged_mask(mask: &Mask, rng: &mut SplitMix64) -> Mask {
     let (w, h) = (mask.width(), mask.height());
     let b = RAGGED_BLOCK;
@@ -178,13 +179,10 @@ pub fn pose_example(
     if object.mask.count() == 0 {
         return Ok(None);
     }
-    let annotated = if aug.mask_noise > 0.0 && rng.next_f64() < aug.mask_noise as f64 {
-        let ragged = ragged_mask(&object.mask, rng);
-        if ragged.count() == 0 { object.mask.clone() } else { ragged }
-    } else {
-        object.mask.clone()
-    };
-    let mask = preprocess::postprocess(&annotated);
+    let ragged = (aug.mask_noise > 0.0 && rng.next_f64() < aug.mask_noise as f64)
+        .then(|| ragged_mask(&object.mask, rng))
+        .filter(|m| m.count() > 0);
+    let mask = preprocess::postprocess(ragged.as_ref().unwrap_or(&object.mask));
     let bbox = preprocess::linemod_bbox(preprocess::linemod_mask_to_bbox(&mask), h, w);
     if !bbox.fits(h, w) || bbox.height() % 8 != 0 || bbox.width() % 8 != 0 {
         return Ok(None);
