@@ -795,9 +795,17 @@ struct RenderArgs {
     cx: f64,
     #[arg(long, default_value_t = 242.04899)]
     cy: f64,
-    /// Folder of background photos (PNG/JPEG); procedural backgrounds otherwise.
+    /// Folder of background photos (PNG/JPEG, subfolders included); procedural backgrounds otherwise.
     #[arg(long)]
     backgrounds: Option<PathBuf>,
+    /// Folder of distractor models (BOP PLYs + models_info.json, e.g. ../shared/objects/hope):
+    /// placed among the objects, rendered, but not annotated (labelled background).
+    #[arg(long)]
+    distractors: Option<PathBuf>,
+    #[arg(long, default_value_t = 2)]
+    min_distractors: usize,
+    #[arg(long, default_value_t = 6)]
+    max_distractors: usize,
     /// Only these object ids (comma-separated).
     #[arg(long, value_delimiter = ',')]
     ids: Option<Vec<u32>>,
@@ -840,6 +848,7 @@ fn render_command(a: &RenderArgs) -> Result<serde_json::Value> {
         seed: a.seed,
         split: a.split.clone(),
         objects_per_image: (a.min_objects, a.max_objects),
+        distractors_per_image: (a.min_distractors, a.max_distractors),
         ground_plane: !a.no_plane,
         depth_noise: !a.no_depth_noise,
         rgb_augment: !a.no_rgb_augment,
@@ -849,13 +858,18 @@ fn render_command(a: &RenderArgs) -> Result<serde_json::Value> {
     if a.clean {
         cfg = cfg.clean();
     }
-    let stats = render_dataset(&models, Some(&a.objects), a.backgrounds.as_deref(), &a.out, &cfg, !a.quiet)?;
+    let distractors = match &a.distractors {
+        Some(dir) => crate::data::models::load_models(dir, None)?,
+        None => Vec::new(),
+    };
+    let stats = render_dataset(&models, &distractors, Some(&a.objects), a.backgrounds.as_deref(), &a.out, &cfg, !a.quiet)?;
     Ok(json!({
         "images": stats.images,
         "seconds": stats.seconds,
         "images_per_second": stats.images_per_second(),
         "split_dir": stats.split_dir,
         "objects": models.iter().map(|m| m.obj_id).collect::<Vec<_>>(),
+        "distractors": distractors.len(),
     }))
 }
 

@@ -74,7 +74,7 @@ fn clean_config(seed: u64) -> RenderConfig {
 fn clean_renders_lie_on_the_posed_surfaces() {
     let cfg = clean_config(11);
     let out = data_common::scratch("render_clean");
-    let stats = render_dataset(models(), Some(&data_common::lm_models()), None, &out, &cfg, false).unwrap();
+    let stats = render_dataset(models(), &[], Some(&data_common::lm_models()), None, &out, &cfg, false).unwrap();
     assert_eq!(stats.images, 3);
     let by_id: BTreeMap<u32, &ObjectModel> = models().iter().map(|m| (m.obj_id, m)).collect();
     let scene = BopScene::open(&out.join("train_synt/000000")).unwrap();
@@ -160,9 +160,9 @@ fn rendering_is_deterministic() {
     let cfg = RenderConfig { scenes: 2, images_per_scene: 2, seed: 5, width: 320, height: 240, ..RenderConfig::default() };
     let cfg = RenderConfig { intrinsics: maskedfusion::Intrinsics::new(286.0, 286.0, 160.0, 120.0).unwrap(), ..cfg };
     let (a, b, c) = (data_common::scratch("render_det_a"), data_common::scratch("render_det_b"), data_common::scratch("render_det_c"));
-    render_dataset(models(), None, None, &a, &RenderConfig { threads: 1, ..cfg.clone() }, false).unwrap();
-    render_dataset(models(), None, None, &b, &RenderConfig { threads: 2, ..cfg.clone() }, false).unwrap();
-    render_dataset(models(), None, None, &c, &RenderConfig { seed: 6, threads: 2, ..cfg.clone() }, false).unwrap();
+    render_dataset(models(), &[], None, None, &a, &RenderConfig { threads: 1, ..cfg.clone() }, false).unwrap();
+    render_dataset(models(), &[], None, None, &b, &RenderConfig { threads: 2, ..cfg.clone() }, false).unwrap();
+    render_dataset(models(), &[], None, None, &c, &RenderConfig { seed: 6, threads: 2, ..cfg.clone() }, false).unwrap();
     let (fa, fb, fc) = (files(&a), files(&b), files(&c));
     assert!(fa.len() > 20);
     assert_eq!(fa.keys().collect::<Vec<_>>(), fb.keys().collect::<Vec<_>>());
@@ -223,16 +223,18 @@ fn sensor_model_adds_noise_and_holes() {
 /// deterministic.
 #[test]
 fn photo_backgrounds() {
+    // One photo in a subfolder: folders are searched recursively.
     let photos = data_common::scratch("render_photos");
+    std::fs::create_dir_all(photos.join("sub")).unwrap();
     for (i, c) in [[200u8, 30, 30], [30, 200, 30]].iter().enumerate() {
         let img = image::RgbImage::from_fn(64, 48, |x, y| image::Rgb([c[0], c[1], ((x * 4 + y) % 256) as u8]));
-        img.save(photos.join(format!("p{i}.png"))).unwrap();
+        img.save(photos.join(if i == 0 { "p0.png" } else { "sub/p1.png" })).unwrap();
     }
     let cfg = RenderConfig { scenes: 2, images_per_scene: 3, seed: 9, width: 160, height: 120, ..RenderConfig::default() };
     let cfg = RenderConfig { intrinsics: maskedfusion::Intrinsics::new(143.0, 143.0, 80.0, 60.0).unwrap(), ..cfg.clean() };
     let (a, b) = (data_common::scratch("render_photos_a"), data_common::scratch("render_photos_b"));
-    render_dataset(models(), None, Some(&photos), &a, &cfg, false).unwrap();
-    render_dataset(models(), None, Some(&photos), &b, &cfg, false).unwrap();
+    render_dataset(models(), &[], None, Some(&photos), &a, &cfg, false).unwrap();
+    render_dataset(models(), &[], None, Some(&photos), &b, &cfg, false).unwrap();
     assert_eq!(files(&a), files(&b));
     let loaded = maskedfusion::data::render::load_backgrounds(&photos).unwrap();
     assert_eq!(loaded.len(), 2);
@@ -248,4 +250,66 @@ fn photo_backgrounds() {
     }
     assert!(best > 0.2, "{best}");
     assert!(maskedfusion::data::render::load_backgrounds(&data_common::scratch("render_no_photos")).is_err());
+}
+
+/// Distractors (the HOPE scans) are placed among the objects and drawn, with depth, but carry
+/// label 0 and no annotation. Checked against the geometry pass alone: every pixel whose first hit
+/// is a distractor is background with depth, every other object pixel keeps its object's label and
+/// instance; and the BOP files list the annotated objects only.
+#[test]
+fn distractors_are_drawn_but_not_annotated() {
+    let hope = load_models(&data_common::hope_models(), None).unwrap();
+    assert_eq!(hope.len(), 5);
+    let mut all: Vec<PreparedModel> = prepared().clone();
+    all.extend(hope.iter().map(|m| PreparedModel { obj_id: 0, ..PreparedModel::new(m).unwrap() }));
+    let cfg = RenderConfig { objects_per_image: (2, 3), distractors_per_image: (3, 4), ground_plane: false, ..clean_config(21) };
+    let (mut distractor_px, mut object_px) = (0usize, 0usize);
+    for s in 0..2 {
+        let layout = scene_layout(&all, &cfg, &[], s);
+        let (d, t): (Vec<_>, Vec<_>) = layout.placements.iter().partition(|p| p.distractor);
+        assert!((3..=4).contains(&d.len()) && (2..=3).contains(&t.len()), "{} distractors, {} objects", d.len(), t.len());
+        assert!(d.iter().all(|p| all[p.model].obj_id == 0) && t.iter().all(|p| all[p.model].obj_id != 0));
+        for i in 0..cfg.images_per_scene {
+            let v = render_image(&all, &layout, &[], &cfg, s, i);
+            assert_eq!(v.instances.len(), t.len());
+            assert!(v.instances.iter().all(|g| g.obj_id != 0));
+            let poses: Vec<(&PreparedModel, maskedfusion::Pose)> =
+                layout.placements.iter().map(|p| (&all[p.model], v.world_to_camera.compose(&p.world_pose))).collect();
+            let gb = view::rasterize_poses(&cfg.intrinsics, v.width, v.height, cfg.near, &poses);
+            let mut visib = vec![0u64; v.instances.len()];
+            for px in 0..v.labels.len() {
+                let (label, inst) = (v.labels[px], v.instance_map[px]);
+                assert_eq!(label == 0, inst == 0, "pixel {px}");
+                if inst != 0 {
+                    assert_eq!(v.instances[inst as usize - 1].obj_id as u16, label);
+                    visib[inst as usize - 1] += 1;
+                }
+                if gb.instance[px] == NO_INSTANCE {
+                    assert_eq!(v.depth_clean[px], 0.0);
+                    continue;
+                }
+                let hit = &layout.placements[gb.instance[px] as usize - 1];
+                assert!(v.depth_clean[px] > 0.0);
+                if hit.distractor {
+                    assert_eq!(label, 0, "pixel {px} shows a distractor");
+                    distractor_px += 1;
+                } else {
+                    assert_eq!(label as u32, all[hit.model].obj_id);
+                    object_px += 1;
+                }
+            }
+            let counted: Vec<u64> = v.instances.iter().map(|g| g.px_count_visib).collect();
+            assert_eq!(counted, visib);
+        }
+    }
+    assert!(distractor_px > 1000 && object_px > 1000, "{distractor_px} distractor / {object_px} object pixels");
+
+    let out = data_common::scratch("render_distractors");
+    let cfg = RenderConfig { scenes: 1, images_per_scene: 2, ..cfg };
+    render_dataset(models(), &hope, None, None, &out, &cfg, false).unwrap();
+    let scene = BopScene::open(&out.join("train_synt/000000")).unwrap();
+    for id in scene.image_ids() {
+        let sample = scene.sample(id).unwrap();
+        assert!(!sample.objects.is_empty() && sample.objects.iter().all(|o| o.obj_id != 0));
+    }
 }

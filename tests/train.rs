@@ -224,7 +224,7 @@ fn tiny_rendered_set_lowers_the_loss_and_switches_to_the_refiner() {
     let objects = shared().join("objects/lm");
     let models = load_models(&objects, None).unwrap();
     let cfg = RenderConfig { scenes: 1, images_per_scene: 1, seed: 3, objects_per_image: (3, 3), ..RenderConfig::default() };
-    render_dataset(&models, Some(&objects), None, &dir.join("data"), &cfg, false).unwrap();
+    render_dataset(&models, &[], Some(&objects), None, &dir.join("data"), &cfg, false).unwrap();
     let init = dir.join("init.mfb");
     init_bundle(&init);
     // The refiner needs its section in the bundle: add an untrained one.

@@ -245,7 +245,7 @@ fn a_run_trains_on_two_devices() {
     let objects = shared().join("objects/lm");
     let models = load_models(&objects, None).unwrap();
     let cfg = RenderConfig { scenes: 1, images_per_scene: 1, seed: 5, objects_per_image: (4, 4), ..RenderConfig::default() };
-    render_dataset(&models, Some(&objects), None, &dir.join("data"), &cfg, false).unwrap();
+    render_dataset(&models, &[], Some(&objects), None, &dir.join("data"), &cfg, false).unwrap();
     let init = dir.join("init.mfb");
     let init_bytes = common::init_bundle();
     std::fs::write(&init, &init_bytes).unwrap();

@@ -26,6 +26,10 @@ pub fn lm_models() -> PathBuf {
     shared_dir().join("objects/lm")
 }
 
+pub fn hope_models() -> PathBuf {
+    shared_dir().join("objects/hope")
+}
+
 /// A fresh, empty scratch folder under the target directory's tmp (removed first if present).
 pub fn scratch(name: &str) -> PathBuf {
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);

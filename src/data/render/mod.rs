@@ -49,6 +49,9 @@ pub struct RenderConfig {
     pub split: String,
     /// Distinct objects per scene (capped by the number of models).
     pub objects_per_image: (usize, usize),
+    /// Unannotated distractor objects per scene (drawn with repetition), when distractor models
+    /// are given.
+    pub distractors_per_image: (usize, usize),
     /// Camera distance to the look-at point, metres.
     pub camera_distance: (f64, f64),
     /// Camera elevation above the plane, degrees.
@@ -84,6 +87,7 @@ impl Default for RenderConfig {
             seed: 0,
             split: "train_synt".into(),
             objects_per_image: (3, 8),
+            distractors_per_image: (2, 6),
             camera_distance: (0.5, 1.5),
             elevation_deg: (15.0, 80.0),
             roll_deg: 5.0,
@@ -123,6 +127,9 @@ impl RenderConfig {
         }
         if self.objects_per_image.0 == 0 || self.objects_per_image.0 > self.objects_per_image.1 {
             return bad("objects per image must be 1 ≤ min ≤ max");
+        }
+        if self.distractors_per_image.0 > self.distractors_per_image.1 {
+            return bad("distractors per image must be min ≤ max");
         }
         let range_ok = |r: (f64, f64)| r.0.is_finite() && r.1.is_finite() && r.0 <= r.1;
         if !range_ok(self.camera_distance) || self.camera_distance.0 <= 0.0 {
@@ -164,16 +171,26 @@ const MAX_BACKGROUND_SIDE: u32 = 1280;
 /// Background photos kept in memory (the first ones by file name).
 const MAX_BACKGROUNDS: usize = 300;
 
-/// Loads the PNG/JPEG photos of `dir` (sorted by name, for determinism).
-pub fn load_backgrounds(dir: &Path) -> Result<Vec<Arc<RgbImage>>> {
-    let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| Error::Io(format!("{}: {e}", dir.display())))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
+/// The PNG/JPEG files under `dir`, its subfolders included.
+fn photo_paths(dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
+    for entry in std::fs::read_dir(dir).map_err(|e| Error::Io(format!("{}: {e}", dir.display())))? {
+        let p = entry.map_err(|e| Error::Io(format!("{}: {e}", dir.display())))?.path();
+        if p.is_dir() {
+            photo_paths(&p, out)?;
+        } else {
             let ext = p.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
-            matches!(ext.as_str(), "png" | "jpg" | "jpeg")
-        })
-        .collect();
+            if matches!(ext.as_str(), "png" | "jpg" | "jpeg") {
+                out.push(p);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Loads the PNG/JPEG photos under `dir`, subfolders included (sorted by path, for determinism).
+pub fn load_backgrounds(dir: &Path) -> Result<Vec<Arc<RgbImage>>> {
+    let mut paths = Vec::new();
+    photo_paths(dir, &mut paths)?;
     paths.sort();
     paths.truncate(MAX_BACKGROUNDS);
     if paths.is_empty() {
@@ -266,10 +283,13 @@ pub fn render_image(
 }
 
 /// Renders `cfg.scenes × cfg.images_per_scene` images of `models` into `out` (BOP layout, see
-/// [`writer`]), with a progress bar on stderr when `show_progress`. `models_dir` is copied into
-/// `OUT/models/` when given; `backgrounds` is a folder of photos to draw backgrounds from.
+/// [`writer`]), with a progress bar on stderr when `show_progress`. `distractors` are placed among
+/// the objects (`cfg.distractors_per_image`) but not annotated: they occlude and have depth, and
+/// their pixels are labelled background. `models_dir` is copied into `OUT/models/` when given;
+/// `backgrounds` is a folder of photos to draw backgrounds from.
 pub fn render_dataset(
     models: &[ObjectModel],
+    distractors: &[ObjectModel],
     models_dir: Option<&Path>,
     backgrounds: Option<&Path>,
     out: &Path,
@@ -285,7 +305,10 @@ pub fn render_dataset(
     if ids.windows(2).any(|w| w[0] == w[1]) || ids.iter().any(|&i| i == 0 || i >= u16::MAX as u32) {
         return Err(Error::InvalidArgument("render: object ids must be distinct and in 1..65535".into()));
     }
-    let prepared = models.iter().map(PreparedModel::new).collect::<Result<Vec<_>>>()?;
+    let mut prepared = models.iter().map(PreparedModel::new).collect::<Result<Vec<_>>>()?;
+    for d in distractors {
+        prepared.push(PreparedModel { obj_id: 0, ..PreparedModel::new(d)? });
+    }
     let backgrounds = match backgrounds {
         Some(dir) => load_backgrounds(dir)?,
         None => Vec::new(),

@@ -20,6 +20,8 @@ pub struct Placement {
     pub centre: [f64; 2],
     pub radius: f64,
     pub height: f64,
+    /// A distractor: rendered (it occludes and has depth) but not annotated, labelled background.
+    pub distractor: bool,
 }
 
 /// The table: a rectangle of the plane z = 0 (beyond it, the background shows, without depth).
@@ -102,14 +104,21 @@ fn mat_mul(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
 
 /// Distinct objects, each in a random stable rest pose and yaw, at random positions whose
 /// footprint circles do not overlap (so the meshes cannot intersect), on a table textured
-/// procedurally or (half the time, when photos are given) with a photo.
+/// procedurally or (half the time, when photos are given) with a photo. Models with object id 0
+/// are distractors: `cfg.distractors_per_image` of them (drawn with repetition) join the objects.
 pub fn sample_layout(models: &[PreparedModel], cfg: &RenderConfig, backgrounds: &[Arc<RgbImage>], rng: &mut Rng) -> SceneLayout {
-    let hi = cfg.objects_per_image.1.min(models.len()).max(1);
+    let (targets, distractors): (Vec<usize>, Vec<usize>) = (0..models.len()).partition(|&m| models[m].obj_id != 0);
+    let hi = cfg.objects_per_image.1.min(targets.len()).max(1);
     let lo = cfg.objects_per_image.0.clamp(1, hi);
     let n = rng.int(lo, hi);
-    let mut order: Vec<usize> = (0..models.len()).collect();
+    let mut order = targets;
     rng.shuffle(&mut order);
     order.truncate(n);
+    // Only drawn when there are distractors, so layouts without them stay as they were.
+    if !distractors.is_empty() && cfg.distractors_per_image.1 > 0 {
+        let k = rng.int(cfg.distractors_per_image.0.min(cfg.distractors_per_image.1), cfg.distractors_per_image.1);
+        order.extend((0..k).map(|_| distractors[rng.int(0, distractors.len() - 1)]));
+    }
     let chosen: Vec<(usize, usize)> = order
         .iter()
         .map(|&m| {
@@ -150,6 +159,7 @@ pub fn sample_layout(models: &[PreparedModel], cfg: &RenderConfig, backgrounds: 
                 centre: c,
                 radius: rest.radius,
                 height: rest.height,
+                distractor: models[m].obj_id == 0,
             });
         }
         break;
@@ -198,9 +208,11 @@ pub fn sample_view(
     backgrounds: &[Arc<RgbImage>],
     rng: &mut Rng,
 ) -> View {
-    let n = layout.placements.len().max(1) as f64;
-    let mid = [0, 1].map(|k| layout.placements.iter().map(|p| p.centre[k]).sum::<f64>() / n);
-    let spread = layout.placements.iter().map(|p| (p.centre[0] - mid[0]).hypot(p.centre[1] - mid[1]) + p.radius).fold(0.05, f64::max);
+    // The camera aims at the annotated objects; distractors only have to stay clear of it.
+    let targets = || layout.placements.iter().filter(|p| !p.distractor);
+    let n = targets().count().max(1) as f64;
+    let mid = [0, 1].map(|k| targets().map(|p| p.centre[k]).sum::<f64>() / n);
+    let spread = targets().map(|p| (p.centre[0] - mid[0]).hypot(p.centre[1] - mid[1]) + p.radius).fold(0.05, f64::max);
     let k = cfg.intrinsics;
     let mut world_to_camera = Pose::IDENTITY;
     for attempt in 0..50 {
@@ -216,7 +228,7 @@ pub fn sample_view(
             let d = (eye[0] - p.centre[0]).hypot(eye[1] - p.centre[1]);
             d > p.radius + 0.1 || eye[2] > p.height + 0.1
         });
-        let visible = layout.placements.iter().any(|p| {
+        let visible = targets().any(|p| {
             let c = [p.centre[0], p.centre[1], p.height / 2.0];
             let c = world_to_camera.transform_point(c);
             k.project(c).is_some_and(|[u, v]| u >= 0.0 && v >= 0.0 && u < cfg.width as f64 && v < cfg.height as f64)

@@ -322,5 +322,19 @@ pub fn render_view(models: &[PreparedModel], layout: &SceneLayout, view: &View, 
         }
         g.visib_fract = if g.px_count_all > 0 { (g.px_count_visib as f64 / g.px_count_all as f64).min(1.0) } else { 0.0 };
     }
+    // Distractors (object id 0) occlude and have depth but are not annotated: drop them and
+    // renumber the instance map.
+    if instances.iter().any(|g| g.obj_id == 0) {
+        let mut remap = vec![0u16; instances.len() + 1];
+        let mut kept = Vec::with_capacity(instances.len());
+        for (n, g) in instances.into_iter().enumerate() {
+            if g.obj_id != 0 {
+                kept.push(g);
+                remap[n + 1] = kept.len() as u16;
+            }
+        }
+        instance_map.iter_mut().for_each(|id| *id = remap[*id as usize]);
+        instances = kept;
+    }
     RenderedView { width: w, height: h, rgb, depth_clean, depth, labels, instance_map, instances, world_to_camera: w2c }
 }
