@@ -12,10 +12,12 @@ export interface WasmOptions {
   classes?: number[] | null;
   minPixels?: number;
   seed?: number;
+  icpIterations?: number;
 }
 
-const KNOWN_KEYS: ReadonlySet<string> = new Set(['refineIterations', 'classes', 'masks', 'minPixels', 'seed']);
+const KNOWN_KEYS: ReadonlySet<string> = new Set(['refineIterations', 'classes', 'masks', 'minPixels', 'seed', 'icpIterations']);
 const MAX_REFINE_ITERATIONS = 32;
+const MAX_ICP_ITERATIONS = 100;
 
 function isCount(v: unknown): v is number {
   return typeof v === 'number' && Number.isSafeInteger(v) && v >= 0;
@@ -29,7 +31,7 @@ export function readOptions(options: EstimateOptions | undefined): { wasm: WasmO
     if (!KNOWN_KEYS.has(key)) fail('INVALID_ARGUMENT', `unknown option '${key}' (known: ${[...KNOWN_KEYS].join(', ')})`);
   }
   const wasm: WasmOptions = {};
-  const { refineIterations, classes, minPixels, seed } = options;
+  const { refineIterations, classes, minPixels, seed, icpIterations } = options;
   if (refineIterations !== undefined) {
     if (!isCount(refineIterations) || refineIterations > MAX_REFINE_ITERATIONS) {
       fail('INVALID_ARGUMENT', `refineIterations must be an integer in 0..=${MAX_REFINE_ITERATIONS} (got ${String(refineIterations)})`);
@@ -49,6 +51,12 @@ export function readOptions(options: EstimateOptions | undefined): { wasm: WasmO
   if (seed !== undefined) {
     if (!isCount(seed)) fail('INVALID_ARGUMENT', `seed must be a non-negative safe integer (got ${String(seed)})`);
     wasm.seed = seed;
+  }
+  if (icpIterations !== undefined) {
+    if (!isCount(icpIterations) || icpIterations > MAX_ICP_ITERATIONS) {
+      fail('INVALID_ARGUMENT', `icpIterations must be an integer in 0..=${MAX_ICP_ITERATIONS} (got ${String(icpIterations)})`);
+    }
+    wasm.icpIterations = icpIterations;
   }
   return { wasm, masks: options.masks };
 }

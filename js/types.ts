@@ -194,6 +194,13 @@ export interface EstimateOptions {
   minPixels?: number;
   /** Seed of the point sampling: results are deterministic for a given seed. Default 0. */
   seed?: number;
+  /**
+   * Depth-ICP iterations after the networks, 0..=100 (0 = off, the paper's pipeline). Fits the
+   * object's model points to the observed depth of its mask and keeps the result only if it fits
+   * better; it corrects small pose errors, not gross ones. Needs a model with object meshes (the
+   * default has them), else `INVALID_ARGUMENT`. Default 0; 30 is a good value.
+   */
+  icpIterations?: number;
 }
 
 /** One object class of the loaded model. */
@@ -226,6 +233,8 @@ export interface ObjectTimings {
   posenetMs: number;
   /** The refiner iterations. */
   refineMs: number;
+  /** Depth ICP (0 when off). */
+  icpMs: number;
 }
 
 /** One object's pose in the camera frame. */

@@ -156,6 +156,9 @@ struct EvalArgs {
     objects: Option<PathBuf>,
     #[arg(long, default_value_t = 2)]
     refine: usize,
+    /// Depth-ICP iterations after the networks (0 = off, the paper's pipeline).
+    #[arg(long, default_value_t = 0)]
+    icp: usize,
     #[arg(long)]
     max_frames: Option<usize>,
     #[arg(long)]
@@ -179,7 +182,7 @@ fn eval_command(a: &EvalArgs) -> Result<serde_json::Value> {
     let estimator = crate::pipeline::Estimator::from_bundle(&bundle, burn::prelude::Device::flex())?;
     let options = EvalOptions {
         masks,
-        estimate: crate::pipeline::EstimateOptions { refine_iterations: a.refine, ..Default::default() },
+        estimate: crate::pipeline::EstimateOptions { refine_iterations: a.refine, icp_iterations: a.icp, ..Default::default() },
         max_frames: a.max_frames,
         ..Default::default()
     };
@@ -896,6 +899,9 @@ struct EstimateArgs {
     /// Refiner iterations (0 = off).
     #[arg(long, default_value_t = 2)]
     refine: usize,
+    /// Depth-ICP iterations after the networks (0 = off, the paper's pipeline).
+    #[arg(long, default_value_t = 0)]
+    icp: usize,
     /// Write the RGB with the posed models' outlines drawn over it.
     #[arg(long)]
     overlay: Option<PathBuf>,
@@ -924,7 +930,7 @@ fn estimate_command(a: &EstimateArgs) -> Result<serde_json::Value> {
     let bundle = crate::bundle::Bundle::from_bytes(&bytes)?;
     let frame = load_frame(&a.rgb, &a.depth, &a.intrinsics, a.depth_scale)?;
     let estimator = Estimator::from_bundle(&bundle, burn::prelude::Device::flex())?;
-    let options = EstimateOptions { refine_iterations: a.refine, ..Default::default() };
+    let options = EstimateOptions { refine_iterations: a.refine, icp_iterations: a.icp, ..Default::default() };
     let result = match &a.masks {
         Some(p) => {
             let (w, h) = (frame.width() as usize, frame.height() as usize);

@@ -21,6 +21,7 @@ pub mod error;
 #[cfg(all(feature = "native", not(target_arch = "wasm32")))]
 pub mod eval;
 pub mod frame;
+pub mod icp;
 pub mod mesh;
 pub mod metrics;
 pub mod nn;

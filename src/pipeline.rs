@@ -17,6 +17,7 @@ use crate::bundle::{Bundle, ClassInfo, POSENET, REFINER, SEGNET};
 use crate::clock::now_ms;
 use crate::error::{Error, Result};
 use crate::frame::RgbdFrame;
+use crate::icp::{self, IcpOptions, KdTree};
 use crate::nn::estimate::{EstimateInput, Refinement, estimate_async, image_tensor};
 use crate::nn::posenet::CNN_STRIDE;
 use crate::nn::reference::{mask_planes, normalize_rgb};
@@ -66,11 +67,15 @@ pub struct EstimateOptions {
     pub min_pixels: usize,
     /// Seed of the `choose` sampling (results are deterministic for a given seed).
     pub seed: u64,
+    /// Iterations of depth-based ICP after the networks (0 = off, the paper's pipeline): the
+    /// object's model points fitted to the observed points of its mask ([`crate::icp`]). Needs
+    /// the bundle's object meshes.
+    pub icp_iterations: usize,
 }
 
 impl Default for EstimateOptions {
     fn default() -> Self {
-        Self { refine_iterations: 2, classes: None, min_pixels: 100, seed: 0 }
+        Self { refine_iterations: 2, classes: None, min_pixels: 100, seed: 0, icp_iterations: 0 }
     }
 }
 
@@ -83,9 +88,19 @@ impl EstimateOptions {
         if self.min_pixels == 0 {
             return Err(Error::InvalidArgument("minPixels must be ≥ 1".into()));
         }
+        if self.icp_iterations > MAX_ICP_ITERATIONS {
+            return Err(Error::InvalidArgument(format!("icpIterations must be 0..={MAX_ICP_ITERATIONS}, got {}", self.icp_iterations)));
+        }
         Ok(())
     }
 }
+
+/// Upper bound of [`EstimateOptions::icp_iterations`].
+pub const MAX_ICP_ITERATIONS: usize = 100;
+/// Observed points ICP uses at most per object (an even subsample of the mask's valid pixels).
+const ICP_MAX_POINTS: usize = 1500;
+/// Model points per object for ICP (an even subsample of the display mesh's vertices).
+const ICP_MODEL_POINTS: usize = 3000;
 
 /// Per-object stage times, milliseconds.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -97,6 +112,8 @@ pub struct ObjectTimings {
     pub posenet_ms: f64,
     /// The refiner iterations.
     pub refine_ms: f64,
+    /// Depth ICP (0 when off).
+    pub icp_ms: f64,
 }
 
 /// One detected object and its pose in the camera frame.
@@ -142,6 +159,8 @@ pub struct Estimator {
     segmentation_downscale: usize,
     /// Winograd-domain filters of these (never modified) networks, built on first use.
     convs: Arc<WeightCache>,
+    /// Per class: its model points for ICP (from the bundle's meshes), when known.
+    icp_models: Vec<Option<KdTree>>,
 }
 
 impl Estimator {
@@ -162,6 +181,14 @@ impl Estimator {
         if h.num_points == 0 {
             return Err(Error::InvalidWeights("bundle declares 0 points per cloud".into()));
         }
+        let icp_models = h
+            .classes
+            .iter()
+            .map(|c| match bundle.mesh(c.obj_id) {
+                Some(mesh) => mesh.map(|m| Some(icp_model(&m.vertices))),
+                None => Ok(None),
+            })
+            .collect::<Result<Vec<_>>>()?;
         Ok(Self {
             device,
             config,
@@ -172,7 +199,16 @@ impl Estimator {
             refiner,
             segmentation_downscale: h.segmentation_downscale.max(1),
             convs: WeightCache::new(),
+            icp_models,
         })
+    }
+
+    /// Sets the model points (metres, model frame) that ICP fits for class `class_index`, for
+    /// estimators built without a bundle's meshes.
+    pub fn set_icp_model(&mut self, class_index: usize, points: &[[f32; 3]]) -> Result<()> {
+        let slot = self.icp_models.get_mut(class_index).ok_or_else(|| Error::InvalidArgument(format!("no class {class_index}")))?;
+        *slot = Some(icp_model(points));
+        Ok(())
     }
 
     /// Builds an estimator from networks already in memory (tests, training).
@@ -189,7 +225,8 @@ impl Estimator {
             return Err(Error::InvalidArgument("class table and PoseNet disagree, or no points".into()));
         }
         let convs = WeightCache::new();
-        Ok(Self { device, config, classes, num_points, segnet, posenet, refiner, segmentation_downscale: 1, convs })
+        let icp_models = vec![None; classes.len()];
+        Ok(Self { device, config, classes, num_points, segnet, posenet, refiner, segmentation_downscale: 1, convs, icp_models })
     }
 
     pub fn classes(&self) -> &[ClassInfo] {
@@ -305,7 +342,20 @@ impl Estimator {
         };
         let est = estimate_async(&self.posenet, refinement, &input).await?;
         let q = est.pose();
-        let pose = Pose { rotation: quaternion_matrix(q.q), translation: q.t };
+        let mut pose = Pose { rotation: quaternion_matrix(q.q), translation: q.t };
+        let t2 = now_ms();
+        if options.icp_iterations > 0 {
+            let tree = self.icp_models.get(class_index).and_then(Option::as_ref).ok_or_else(|| {
+                Error::InvalidArgument(format!("icpIterations needs the model points of {}: the bundle has no mesh of it", class.name))
+            })?;
+            let valid = crop.valid_pixels();
+            let stride = valid.len().div_ceil(ICP_MAX_POINTS).max(1);
+            let picked: Vec<usize> = valid.into_iter().step_by(stride).collect();
+            let observed = preprocess::backproject(&crop.depth, cw, &crop_k, &whole, &picked, DepthConvention::Metres)?;
+            let observed: Vec<[f64; 3]> = observed.iter().map(|p| p.map(f64::from)).collect();
+            pose = icp::refine(tree, &observed, pose, &IcpOptions::for_diameter(options.icp_iterations, class.diameter)).pose;
+        }
+        let icp_ms = if options.icp_iterations > 0 { now_ms() - t2 } else { 0.0 };
         Ok(ObjectPose {
             class_index,
             obj_id: class.obj_id,
@@ -315,7 +365,7 @@ impl Estimator {
             confidence: est.confidence,
             bbox,
             mask_pixels: m.mask.count(),
-            timings: ObjectTimings { preprocess_ms: t1 - t0, posenet_ms: est.posenet_ms, refine_ms: est.refine_ms },
+            timings: ObjectTimings { preprocess_ms: t1 - t0, posenet_ms: est.posenet_ms, refine_ms: est.refine_ms, icp_ms },
         })
     }
 }
@@ -479,4 +529,11 @@ impl Segmenter for SegNetSegmenter<'_> {
         }
         Ok(masks)
     }
+}
+
+/// A k-d tree over at most [`ICP_MODEL_POINTS`] of `vertices` (an even subsample), metres.
+fn icp_model(vertices: &[[f32; 3]]) -> KdTree {
+    let stride = vertices.len().div_ceil(ICP_MODEL_POINTS).max(1);
+    let points: Vec<[f64; 3]> = vertices.iter().step_by(stride).map(|v| v.map(f64::from)).collect();
+    KdTree::new(&points)
 }

@@ -218,3 +218,56 @@ fn bad_masks_and_options_are_typed_errors() {
     // Bundles: foreign and truncated.
     assert_eq!(Bundle::from_bytes(b"{\"not\": \"a bundle\"}").unwrap_err().code(), "INVALID_WEIGHTS");
 }
+
+/// Depth ICP after the networks: a typed error without model points; on the real LM-O sample
+/// frame (annotated masks) the shipped model's poses move closer to the ground truth, scored with
+/// the sample's own model points (not the bundle's meshes that ICP fits).
+#[test]
+fn icp_needs_model_points_and_brings_the_default_models_poses_closer() {
+    use maskedfusion::{Pose, metrics};
+    let device = Device::flex();
+    let (frame, labels) = sample_frame();
+    let (w, h) = (frame.width() as usize, frame.height() as usize);
+    let icp = EstimateOptions { refine_iterations: 0, icp_iterations: 30, ..Default::default() };
+
+    // The random lite bundle has no meshes: ICP cannot run, and says why.
+    let lite = Estimator::from_bundle(&Bundle::from_bytes(&lite_bundle(&device)).unwrap(), device.clone()).unwrap();
+    let masks = masks_from_labels(&labels, w, h, &lite);
+    let err = lite.estimate_poses_blocking(&frame, &ProvidedMasks(masks.clone()), &icp).unwrap_err();
+    assert!(matches!(err, maskedfusion::Error::InvalidArgument(_)) && err.to_string().contains("mesh"), "{err}");
+    let err = EstimateOptions { icp_iterations: 101, ..Default::default() }.validate().unwrap_err();
+    assert!(err.to_string().contains("icpIterations"), "{err}");
+
+    let bytes = std::fs::read(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/default.mfb")).expect("models/default.mfb");
+    let est = Estimator::from_bundle(&Bundle::from_bytes(&bytes).unwrap(), device).unwrap();
+    let masks = masks_from_labels(&labels, w, h, &est);
+    let plain = est.estimate_poses_blocking(&frame, &ProvidedMasks(masks.clone()), &EstimateOptions { icp_iterations: 0, ..icp.clone() }).unwrap();
+    let polished = est.estimate_poses_blocking(&frame, &ProvidedMasks(masks), &icp).unwrap();
+    assert_eq!(plain.objects.len(), polished.objects.len());
+    let text = std::fs::read_to_string(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples/lm_model_points.json")).unwrap();
+    let models: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let gt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(sample_dir().join("scene_gt.json")).unwrap()).unwrap();
+    let (mut before, mut after, mut pass_before, mut pass_after) = (0.0, 0.0, 0, 0);
+    for (a, b) in plain.objects.iter().zip(&polished.objects) {
+        assert_eq!(a.obj_id, b.obj_id);
+        assert!(a.timings.icp_ms == 0.0 && b.timings.icp_ms > 0.0);
+        let g = gt.as_array().unwrap().iter().find(|g| g["obj_id"] == a.obj_id).unwrap();
+        let r: Vec<f64> = serde_json::from_value(g["cam_R_m2c"].clone()).unwrap();
+        let t: Vec<f64> = serde_json::from_value(g["cam_t_m2c"].clone()).unwrap();
+        let truth = Pose::from_rotation([[r[0], r[1], r[2]], [r[3], r[4], r[5]], [r[6], r[7], r[8]]], [t[0] / 1e3, t[1] / 1e3, t[2] / 1e3]).unwrap();
+        let m = &models[a.obj_id.to_string()];
+        let pts: Vec<[f64; 3]> = serde_json::from_value(m["points"].clone()).unwrap();
+        let d = m["diameter_m"].as_f64().unwrap();
+        let score = |p: &Pose| if m["symmetric"] == true { metrics::adds_est2gt(&pts, &truth, p).unwrap().0 } else { metrics::add(&pts, &truth, p).unwrap() };
+        let (e0, e1) = (score(&a.pose), score(&b.pose));
+        println!("{}: ADD(-S) {:.1} -> {:.1} mm (0.1 d = {:.1})", a.label, e0 * 1e3, e1 * 1e3, d * 100.0);
+        before += e0;
+        after += e1;
+        pass_before += (e0 < 0.1 * d) as usize;
+        pass_after += (e1 < 0.1 * d) as usize;
+    }
+    println!("mean {:.1} -> {:.1} mm, passes {pass_before} -> {pass_after} of {}", before * 1e3 / plain.objects.len() as f64, after * 1e3 / plain.objects.len() as f64, plain.objects.len());
+    // Measured: mean 43.6 -> 34.7 mm, 1 -> 4 of 8 within 0.1 d (ICP cannot repair gross errors).
+    assert!(after < 0.9 * before, "ICP should bring the poses closer: {before} -> {after}");
+    assert!(pass_after >= pass_before + 2, "passes {pass_before} -> {pass_after}");
+}

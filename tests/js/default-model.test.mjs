@@ -52,14 +52,14 @@ function loadSample(dir) {
 }
 
 /** In the page: estimates of the frame with `create` options (null = top-level estimatePoses). */
-async function estimate(frame, create) {
-  return h.run(async ({ frame, create }) => {
+async function estimate(frame, create, extra = {}) {
+  return h.run(async ({ frame, create, extra }) => {
     const bytes = (s) => Uint8Array.from(atob(s), (c) => c.charCodeAt(0));
     const rgb = { data: bytes(frame.rgb), width: frame.width, height: frame.height, channels: frame.channels };
     const depth = { data: new Uint16Array(bytes(frame.depth).buffer), width: frame.width, height: frame.height, scale: frame.scale };
     const masks = { labels: bytes(frame.label), width: frame.width, height: frame.height };
     const intrinsics = { K: frame.K };
-    const options = { masks, refineIterations: 2 };
+    const options = { masks, refineIterations: 2, ...extra };
     const t0 = performance.now();
     if (create === null) {
       const r = await MF.estimatePoses(rgb, depth, intrinsics, options);
@@ -70,7 +70,7 @@ async function estimate(frame, create) {
     const out = { objects: r.objects, backend: est.backend, classes: est.classes().length, ms: performance.now() - t0 };
     await est.dispose();
     return out;
-  }, { frame, create });
+  }, { frame, create, extra });
 }
 
 /** Mean distance of model points under two poses (ADD), or to the closest point (ADD-S). */
@@ -137,6 +137,20 @@ if (HAS_DEFAULT) {
       });
     }
   }
+
+  test(`default model with icpIterations 30 on ${SAMPLES[0].dir}: ICP runs, moves poses, and every object still passes`, async (t) => {
+    const sample = loadSample(SAMPLES[0].dir);
+    const plain = await estimate(sample.frame, { backend: 'cpu' });
+    const icp = await estimate(sample.frame, { backend: 'cpu' }, { icpIterations: 30 });
+    assert.ok(icp.objects.every((o) => o.timings.icpMs > 0), 'icpMs');
+    assert.ok(plain.objects.every((o) => o.timings.icpMs === 0), 'icpMs without ICP');
+    const moved = icp.objects.filter((o) => {
+      const p = plain.objects.find((q) => q.classId === o.classId);
+      return o.translation.some((v, k) => Math.abs(v - p.translation[k]) > 1e-5);
+    });
+    assert.ok(moved.length >= 1, 'ICP moved no pose');
+    checkAgainstGroundTruth(t, `${SAMPLES[0].dir} (cpu, ICP)`, icp.objects, sample, bundle);
+  });
 } else {
   test("no default model in this build: 'default' rejects with NO_DEFAULT_MODEL everywhere; input errors come first", async () => {
     const r = await h.run(async () => {

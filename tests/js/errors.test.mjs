@@ -58,6 +58,7 @@ const CASES = String.raw`({
   optUnknownKey:   ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, refineIteration: 1 }]],
   optRefine33:     ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, refineIterations: 33 }]],
   optRefineFrac:   ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, refineIterations: 1.5 }]],
+  optIcp101:       ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, icpIterations: 101 }]],
   optMinPixels0:   ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, minPixels: 0 }]],
   optSeedNegative: ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, seed: -1 }]],
   optClassesBad:   ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, classes: 'ape' }]],

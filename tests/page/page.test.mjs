@@ -110,13 +110,14 @@ describe('demo page', () => {
       assert.deepEqual(snap.progressPhases.sort(), ['compile', 'download', 'init']);
       assert.equal(await page.$eval('#progress-fill', (e) => e.style.width), '100%');
       assert.deepEqual(snap.meshes, IDS, 'the display meshes came out of the bundle');
+      await page.fill('#icp', '10'); // depth ICP on: the bundle's meshes are its model points
       await loadSample(page);
       await page.waitForFunction(() => document.querySelectorAll('#objects .object-item').length === 8, null, { timeout: 600_000 });
       assert.deepEqual(await listedObjects(page), EXPECTED_OBJECTS);
       const text = await page.textContent('#objects');
       assert.match(text, /conf 0\.\d{3}/);
       assert.match(text, /t = \(-?\d+\.\d, -?\d+\.\d, -?\d+\.\d\) cm/);
-      assert.match(text, /pre \d+(\.\d)? · pose \d+(\.\d)? · refine \d+(\.\d)? ms/);
+      assert.match(text, /pre \d+(\.\d)? · pose \d+(\.\d)? · refine \d+(\.\d)? · ICP \d+(\.\d)? ms/);
       const after = await page.evaluate(() => window.mfDemo.snapshot());
       assert.equal(after.poseSource, 'estimate');
       assert.equal(after.error, null);

@@ -549,7 +549,7 @@ function renderList() {
     meta.innerHTML = `t = (<b>${t}</b>) cm`;
     if (p.timings) {
       const tm = document.createElement('div');
-      tm.textContent = `pre ${fmt(p.timings.preprocessMs)} · pose ${fmt(p.timings.posenetMs)} · refine ${fmt(p.timings.refineMs)} ms`;
+      tm.textContent = `pre ${fmt(p.timings.preprocessMs)} · pose ${fmt(p.timings.posenetMs)} · refine ${fmt(p.timings.refineMs)}${p.timings.icpMs > 0 ? ` · ICP ${fmt(p.timings.icpMs)}` : ''} ms`;
       const px = document.createElement('div');
       px.textContent = `mask ${p.maskPixels} px`;
       meta.append(tm, px);
@@ -609,7 +609,8 @@ async function runEstimate() {
   const { rgb, depth, labels, est } = state;
   const k = intrinsicsFromFields();
   const refine = Math.max(0, Math.min(32, Math.round(Number($('refine').value) || 0)));
-  const options = { refineIterations: refine };
+  const icp = Math.max(0, Math.min(100, Math.round(Number($('icp').value) || 0)));
+  const options = { refineIterations: refine, icpIterations: icp };
   if (labels) options.masks = { labels: labels.data, width: labels.width, height: labels.height };
   $('stage-busy-text').textContent = `Estimating on ${est.backend === 'webgpu' ? 'WebGPU' : 'the CPU'}…`;
   const t0 = performance.now();
