@@ -609,7 +609,8 @@ async function runEstimate() {
   const { rgb, depth, labels, est } = state;
   const k = intrinsicsFromFields();
   const refine = Math.max(0, Math.min(32, Math.round(Number($('refine').value) || 0)));
-  const icp = Math.max(0, Math.min(100, Math.round(Number($('icp').value) || 0)));
+  // ICP fits the display meshes: a model without them estimates without it.
+  const icp = state.bundle?.meshes.size ? Math.max(0, Math.min(100, Math.round(Number($('icp').value) || 0))) : 0;
   const options = { refineIterations: refine, icpIterations: icp };
   if (labels) options.masks = { labels: labels.data, width: labels.width, height: labels.height };
   $('stage-busy-text').textContent = `Estimating on ${est.backend === 'webgpu' ? 'WebGPU' : 'the CPU'}…`;
