@@ -63,7 +63,11 @@ enum Command {
     Preprocess(FrameArgs),
     /// The main job: the default model on the bundled samples, scored against their ground
     /// truth (without a default model: pre-processing of the LM-O sample).
-    Sample,
+    Sample {
+        /// Depth-ICP iterations after the networks (0 = off, the paper's pipeline).
+        #[arg(long, default_value_t = 0)]
+        icp: usize,
+    },
     /// Write a model bundle with freshly initialised (untrained) networks for the objects of a
     /// BOP models folder (`models_info.json`, optional `names.json`, `obj_NNNNNN.ply` in mm):
     /// the starting point of training, and a small model for tests.
@@ -567,7 +571,7 @@ fn run() -> Result<()> {
             let b = crate::bundle::Bundle::from_bytes(&bytes)?;
             json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "segnet_stages": b.header.config.segnet.stages })
         }
-        Command::Sample => sample_command()?,
+        Command::Sample { icp } => sample_command(icp)?,
     };
     // A closed pipe (`| head`) is not an error worth a panic.
     let _ = std::io::Write::write_all(&mut std::io::stdout(), format!("{}\n", serde_json::to_string_pretty(&out).unwrap_or_default()).as_bytes());
@@ -578,7 +582,7 @@ fn run() -> Result<()> {
 /// (`samples/index.json`), each pose scored against the sample's ground truth (ADD, ADD-S for
 /// symmetric objects, pass = below 10 % of the diameter); without one, `preprocess` on
 /// `samples/lmo-000003` with its ground truth.
-fn sample_command() -> Result<serde_json::Value> {
+fn sample_command(icp: usize) -> Result<serde_json::Value> {
     use crate::pipeline::{EstimateOptions, Estimator, ObjectMask, ProvidedMasks};
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples");
     let Some(model) = default_model() else {
@@ -609,7 +613,7 @@ fn sample_command() -> Result<serde_json::Value> {
     for entry in index.as_array().into_iter().flatten() {
         let dir = root.join(entry["dir"].as_str().unwrap_or_default());
         let frame = load_frame(&dir.join("rgb.png"), &dir.join("depth.png"), &dir.join("camera.json"), None)?;
-        let options = EstimateOptions::default();
+        let options = EstimateOptions { icp_iterations: icp, ..Default::default() };
         let result = if entry["masks"].as_bool() == Some(true) {
             let (w, h) = (frame.width() as usize, frame.height() as usize);
             let labels = load_labels(&dir.join("label.png"), w, h)?;
