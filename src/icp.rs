@@ -183,7 +183,9 @@ fn rms(pairs: &[(V3, V3, f64)], threshold: f64) -> (f64, usize) {
 /// `improved: false`.
 pub fn refine(tree: &KdTree, cloud: &[V3], init: Pose, options: &IcpOptions) -> IcpResult {
     let cloud: Vec<V3> = cloud.iter().copied().filter(|p| p.iter().all(|v| v.is_finite())).collect();
-    let (rmse_before, n_before) = rms(&pairs(tree, &cloud, &init), options.max_distance);
+    // `ps`: the pairs of the current pose (the input's first; each fit's after it).
+    let mut ps = pairs(tree, &cloud, &init);
+    let (rmse_before, n_before) = rms(&ps, options.max_distance);
     let unchanged = |iterations| IcpResult { pose: init, iterations, rmse_before, rmse_after: rmse_before, pairs: n_before, improved: false };
     if tree.is_empty() || n_before < options.min_pairs {
         return unchanged(0);
@@ -192,7 +194,6 @@ pub fn refine(tree: &KdTree, cloud: &[V3], init: Pose, options: &IcpOptions) -> 
     let mut done = 0;
     for _ in 0..options.iterations {
         done += 1;
-        let ps = pairs(tree, &cloud, &pose);
         let mut ds: Vec<f64> = ps.iter().map(|p| p.2).filter(|&d| d <= options.max_distance).collect();
         if ds.len() < options.min_pairs {
             break;
@@ -204,11 +205,12 @@ pub fn refine(tree: &KdTree, cloud: &[V3], init: Pose, options: &IcpOptions) -> 
         let Some(next) = fit_rigid(&kept) else { break };
         let step = next.translation.iter().zip(pose.translation).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) + next.rotation_angle_to(&pose);
         pose = next;
+        ps = pairs(tree, &cloud, &pose);
         if step < options.tolerance {
             break;
         }
     }
-    let (rmse_after, n_after) = rms(&pairs(tree, &cloud, &pose), options.max_distance);
+    let (rmse_after, n_after) = rms(&ps, options.max_distance);
     // Better means: a lower RMS over at least as many pairs within reach (a pose that fits a few
     // points closely by drifting off the rest is not better).
     if n_after >= n_before && rmse_after < rmse_before {
@@ -277,8 +279,8 @@ fn top_eigenvector(mut a: [[f64; 4]; 4]) -> Option<[f64; 4]> {
                     continue;
                 }
                 let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
+                // signum(0) is 1: a zero angle still rotates by 45°, which zeroes a[p][q].
                 let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-                let t = if theta == 0.0 { 1.0 } else { t };
                 let c = 1.0 / (t * t + 1.0).sqrt();
                 let s = t * c;
                 for row in a.iter_mut() {

@@ -203,14 +203,6 @@ impl Estimator {
         })
     }
 
-    /// Sets the model points (metres, model frame) that ICP fits for class `class_index`, for
-    /// estimators built without a bundle's meshes.
-    pub fn set_icp_model(&mut self, class_index: usize, points: &[[f32; 3]]) -> Result<()> {
-        let slot = self.icp_models.get_mut(class_index).ok_or_else(|| Error::InvalidArgument(format!("no class {class_index}")))?;
-        *slot = Some(icp_model(points));
-        Ok(())
-    }
-
     /// Builds an estimator from networks already in memory (tests, training).
     pub fn from_parts(
         device: Device,
@@ -319,7 +311,8 @@ impl Estimator {
         let mask = preprocess::postprocess(&m.mask);
         let bbox = fit_box(preprocess::linemod_bbox(preprocess::linemod_mask_to_bbox(&mask), h, w), h, w)?;
         let crop = preprocess::crop_object(frame, &mask, bbox)?;
-        let choose = preprocess::choose_pixels(&crop.valid_pixels(), self.num_points, rng)?;
+        let valid = crop.valid_pixels();
+        let choose = preprocess::choose_pixels(&valid, self.num_points, rng)?;
         let (ch, cw) = (crop.height(), crop.width());
         let k = frame.intrinsics();
         let crop_k = crate::Intrinsics::new(k.fx, k.fy, k.cx - bbox.cmin as f64, k.cy - bbox.rmin as f64)?;
@@ -348,9 +341,8 @@ impl Estimator {
             let tree = self.icp_models.get(class_index).and_then(Option::as_ref).ok_or_else(|| {
                 Error::InvalidArgument(format!("icpIterations needs the model points of {}: the bundle has no mesh of it", class.name))
             })?;
-            let valid = crop.valid_pixels();
             let stride = valid.len().div_ceil(ICP_MAX_POINTS).max(1);
-            let picked: Vec<usize> = valid.into_iter().step_by(stride).collect();
+            let picked: Vec<usize> = valid.iter().step_by(stride).copied().collect();
             let observed = preprocess::backproject(&crop.depth, cw, &crop_k, &whole, &picked, DepthConvention::Metres)?;
             let observed: Vec<[f64; 3]> = observed.iter().map(|p| p.map(f64::from)).collect();
             pose = icp::refine(tree, &observed, pose, &IcpOptions::for_diameter(options.icp_iterations, class.diameter)).pose;

@@ -116,7 +116,7 @@ pub fn sample_layout(models: &[PreparedModel], cfg: &RenderConfig, backgrounds: 
     order.truncate(n);
     // Only drawn when there are distractors, so layouts without them stay as they were.
     if !distractors.is_empty() && cfg.distractors_per_image.1 > 0 {
-        let k = rng.int(cfg.distractors_per_image.0.min(cfg.distractors_per_image.1), cfg.distractors_per_image.1);
+        let k = rng.int(cfg.distractors_per_image.0, cfg.distractors_per_image.1);
         order.extend((0..k).map(|_| distractors[rng.int(0, distractors.len() - 1)]));
     }
     let chosen: Vec<(usize, usize)> = order
