@@ -131,12 +131,15 @@ fn posenet_batch_split_over_two_devices_has_the_single_device_gradient() {
     let (out2, g2) = two.step(&posenet, shares(2)).unwrap();
     assert_eq!(out1.len(), 1);
     assert_eq!(out2.iter().map(|o| o.metrics.len()).collect::<Vec<_>>(), vec![2, 2]);
-    // The distances of the most confident points are per crop: the same on either split.
+    // The distances of the most confident points are per crop: the same on either split. With
+    // random weights two points' confidences can be nearly tied, and the batch's other summation
+    // order may then pick the other one (seen once in many runs): one crop of the four may differ.
+    // The loss and gradients below are continuous and are compared for every crop.
     let d1: Vec<f32> = out1.iter().flat_map(|o| o.metrics.clone()).collect();
     let d2: Vec<f32> = out2.iter().flat_map(|o| o.metrics.clone()).collect();
-    for (a, b) in d1.iter().zip(&d2) {
-        assert!((a - b).abs() < 1e-5, "distance {a} vs {b}");
-    }
+    assert_eq!(d1.len(), d2.len());
+    let differing = d1.iter().zip(&d2).filter(|(a, b)| (*a - *b).abs() >= 1e-5).count();
+    assert!(differing <= 1, "distances {d1:?} vs {d2:?}");
     assert_same_grads(&all_grads(&posenet, &g1), &all_grads(&posenet, &g2), "PoseNet");
     // Across backends (flex + ndarray): the gradients come back from the second device and add up
     // to the shares' own. (Against the whole batch on flex they differ by the backends' rounding,
