@@ -192,21 +192,19 @@ impl PoseNet {
         // The released MaskedFusion runs the mask through the image CNN: one batch of 2b crops
         // computes both maps (the same per-crop computation as two passes, with less per-layer
         // overhead: ~15 % faster on flex).
-        let (image_map, mask_map) = match (mask, &self.mask_cnn) {
+        // Both CNNs are evaluated at the `choose` pixels only (`PspNet::forward_at`): the
+        // reference's full maps followed by `torch.gather`, without the unused pixels.
+        let (embedding, mask_embedding) = match (mask, &self.mask_cnn) {
             (Some(mask), None) => {
-                let both = self.cnn.forward(Tensor::cat(vec![image, mask], 0));
+                let both = self.cnn.forward_at(Tensor::cat(vec![image, mask], 0), Tensor::cat(vec![choose.clone(), choose], 0));
                 (both.clone().narrow(0, 0, b), Some(both.narrow(0, b, b)))
             }
-            (Some(mask), Some(mask_cnn)) => (self.cnn.forward(image), Some(mask_cnn.forward(mask))),
-            (None, _) => (self.cnn.forward(image), None),
+            (Some(mask), Some(mask_cnn)) => (self.cnn.forward_at(image, choose.clone()), Some(mask_cnn.forward_at(mask, choose))),
+            (None, _) => (self.cnn.forward_at(image, choose), None),
         };
-        let embedding = gather_pixels(image_map, choose.clone());
         let fused = self.feat.per_point(points.swap_dims(1, 2), embedding.clone());
-        let fused = match (mask_map, &self.test) {
-            (Some(mask_map), Some(test)) => {
-                let mask_embedding = gather_pixels(mask_map, choose);
-                relu(pointwise(test, Tensor::cat(vec![fused, mask_embedding], 1)))
-            }
+        let fused = match (mask_embedding, &self.test) {
+            (Some(mask_embedding), Some(test)) => relu(pointwise(test, Tensor::cat(vec![fused, mask_embedding], 1))),
             _ => fused,
         };
 
@@ -222,11 +220,3 @@ impl PoseNet {
     }
 }
 
-/// `[b, e, h, w]` per-pixel features → `[b, e, n]` at the row-major pixel indices `choose [b, n]`
-/// (the reference's `torch.gather(emb.view(b, e, -1), 2, choose.repeat(1, e, 1))`).
-fn gather_pixels(features: Tensor<4>, choose: Tensor<2, Int>) -> Tensor<3> {
-    let [b, e, h, w] = features.dims();
-    let [_, n] = choose.dims();
-    let index = choose.reshape([b, 1, n]).expand([b, e, n]);
-    features.reshape([b, e, h * w]).gather(2, index)
-}

@@ -110,4 +110,77 @@ impl PspNet {
         let x = self.up_3.forward(self.up_2.forward(self.up_1.forward(x)));
         log_softmax(self.final_conv.forward(x), 1)
     }
+
+    /// [`PspNet::forward`] at the row-major pixels `choose [b, n]` only: `[b, embedding, n]`, the
+    /// values of gathering the full map there (up to float summation order).
+    ///
+    /// Everything after `up_3`'s resize is per pixel given its 3×3 neighbourhood (the 3×3 conv,
+    /// PReLU, the 1×1 conv, the log-softmax over channels), so it runs on the `n` chosen pixels'
+    /// patches, a matrix product of `b·n` rows, instead of on every pixel of the crop: for a
+    /// 120×160 crop and 500 points, 38 times fewer rows in the largest 3×3 conv.
+    pub fn forward_at(&self, x: Tensor<4>, choose: Tensor<2, Int>) -> Tensor<3> {
+        let x = self.psp.forward(self.feats.forward(x));
+        let x = self.up_2.forward(self.up_1.forward(x));
+        let [b, _, h, w] = x.dims();
+        let [_, n] = choose.dims();
+        let x = resize_bilinear(x, [2 * h, 2 * w], true);
+        let rows = patches_3x3(x, choose);
+        let hidden = self.up_3.prelu.forward(conv_rows(&self.up_3.conv, rows));
+        let embedding = self.final_conv.weight.dims()[0];
+        log_softmax(conv_rows(&self.final_conv, hidden), 1).reshape([b, n, embedding]).swap_dims(1, 2)
+    }
+}
+
+/// The zero-padded 3×3 neighbourhoods of the row-major pixels `choose [b, n]` of `x [b, c, h, w]`,
+/// as rows `[b·n, c·9]` in the `(channel, ky, kx)` order of a conv weight's last three axes.
+fn patches_3x3(x: Tensor<4>, choose: Tensor<2, Int>) -> Tensor<2> {
+    let [b, c, h, w] = x.dims();
+    let [_, n] = choose.dims();
+    let device = x.device();
+    let stride = (w + 2) as i64;
+    // Pixel (r, col) is (r + 1, col + 1) in the padded map; its taps are offsets from there.
+    let centre = choose.clone().div_scalar(w as i64).add_scalar(1).mul_scalar(stride) + choose.remainder_scalar(w as i64).add_scalar(1);
+    let offsets: Vec<i64> = (-1..=1).flat_map(|dy| (-1..=1).map(move |dx| dy * stride + dx)).collect();
+    let offsets = Tensor::<1, Int>::from_data(TensorData::new(offsets, [9]), &device);
+    let index = (centre.reshape([b, n, 1]) + offsets.reshape([1, 1, 9])).reshape([b, 1, n * 9]).expand([b, c, n * 9]);
+    let padded = x.pad((1, 1, 1, 1), 0.0f32).reshape([b, c, (h + 2) * (w + 2)]);
+    padded.gather(2, index).reshape([b, c, n, 9]).swap_dims(1, 2).reshape([b * n, c * 9])
+}
+
+/// A conv layer applied to rows of its receptive fields (`[m, in·kh·kw]` → `[m, out]`).
+fn conv_rows(conv: &Conv2d, rows: Tensor<2>) -> Tensor<2> {
+    let [out, input, kh, kw] = conv.weight.dims();
+    let y = rows.matmul(conv.weight.val().reshape([out, input * kh * kw]).transpose());
+    match &conv.bias {
+        Some(bias) => y + bias.val().reshape([1, out]),
+        None => y,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `forward_at` equals the full map gathered at `choose`, border pixels included.
+    #[test]
+    fn forward_at_equals_the_gathered_full_map() {
+        let device = Device::flex();
+        let net = PspNet::new(&CnnConfig::lite(), &device);
+        let (b, h, w) = (3, 24, 32);
+        let x = Tensor::<4>::random([b, 3, h, w], burn::tensor::Distribution::Uniform(-1.0, 1.0), &device);
+        let last = (h * w - 1) as i64;
+        let w64 = w as i64;
+        let picks: Vec<i64> = (0..b as i64)
+            .flat_map(|i| [0, w64 - 1, last - w64 + 1, last, 5 * w64 + 7 + i, (i * 97) % (last + 1), w64 * 11, w64 * 11 - 1])
+            .collect();
+        let n = picks.len() / b;
+        let choose = Tensor::<2, Int>::from_data(TensorData::new(picks, [b, n]), &device);
+        let full = net.forward(x.clone());
+        let [_, e, _, _] = full.dims();
+        let want = full.reshape([b, e, h * w]).gather(2, choose.clone().reshape([b, 1, n]).expand([b, e, n]));
+        let got = net.forward_at(x, choose);
+        assert_eq!(got.dims(), [b, e, n]);
+        let worst: f32 = (got - want).abs().max().into_scalar();
+        assert!(worst < 1e-5, "forward_at differs from the gathered map by {worst}");
+    }
 }
