@@ -1,7 +1,8 @@
 // Browser benchmark (not a test): per-stage milliseconds of `estimatePoses` on the sample frame
 // (640×480) with 3 objects (caller masks: driller, duck, can) and with SegNet, for the lite and
-// reference presets, on the wasm CPU backend and on WebGPU, in headless Chromium.
-//   npm run bench:web [-- --runs N] [-- --no-webgpu] [-- --no-reference]
+// reference presets, on the wasm CPU backend (in the page: one thread; in a worker of the
+// cross-origin isolated test page: the threaded build) and on WebGPU, in headless Chromium.
+//   npm run bench:web [-- --runs N] [-- --no-webgpu] [-- --no-reference] [-- --threads N|auto] [-- --no-threads]
 // Writes one JSON line per configuration. WebGPU here is SwiftShader (a software adapter): its
 // figures say nothing about a real GPU.
 import { execFileSync } from 'node:child_process';
@@ -12,7 +13,11 @@ import { openHarness, ROOT } from '../tests/js/harness.mjs';
 
 const args = process.argv.slice(2);
 const runs = Number(args[args.indexOf('--runs') + 1]) || 3;
-const backends = args.includes('--no-webgpu') ? ['cpu'] : ['cpu', 'webgpu'];
+const threadsArg = args.includes('--threads') ? args[args.indexOf('--threads') + 1] : 'auto';
+const threads = threadsArg === 'auto' ? 'auto' : Number(threadsArg);
+const configs = [{ backend: 'cpu', worker: false }];
+if (!args.includes('--no-threads')) configs.push({ backend: 'cpu', worker: true, threads });
+if (!args.includes('--no-webgpu')) configs.push({ backend: 'webgpu', worker: false });
 const presets = args.includes('--no-reference') ? ['lite'] : ['lite', 'reference'];
 
 const targetDir = process.env.CARGO_TARGET_DIR ?? join(homedir(), '.cache/maskedfusion/target');
@@ -23,13 +28,13 @@ for (const preset of presets) {
   if (!existsSync(out)) execFileSync(cli, ['init-bundle', '--objects', objects, '--preset', preset, '--out', out], { stdio: 'ignore' });
 }
 
-const h = await openHarness();
+const h = await openHarness({ isolated: true });
 try {
   for (const preset of presets) {
-    for (const backend of backends) {
+    for (const config of configs) {
       const r = await h.run(
-        async ({ preset, backend, runs }) => {
-          const est = await MF.MaskedFusion.create({ model: `/models/bench-${preset}.mfb`, backend });
+        async ({ preset, config, runs }) => {
+          const est = await MF.MaskedFusion.create({ model: `/models/bench-${preset}.mfb`, ...config });
           const out = {};
           for (const [name, ids, masks] of [['3 objects, caller masks', [5, 8, 9], true], ['SegNet', [], false]]) {
             const c = await T.canonical(ids);
@@ -46,9 +51,9 @@ try {
             out[name] = samples[Math.floor(samples.length / 2)];
           }
           await est.dispose();
-          return { preset, backend: est.backend, ...out };
+          return { preset, backend: est.backend, worker: est.inWorker, threads: est.threads, ...out };
         },
-        { preset, backend, runs },
+        { preset, config, runs },
       );
       console.log(JSON.stringify(r));
     }

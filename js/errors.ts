@@ -17,7 +17,8 @@
  * - `INVALID_ARGUMENT`: an option or argument out of its documented range.
  * - `INVALID_WEIGHTS`: model bytes that are not a MaskedFusion bundle, or are truncated or corrupted.
  * - `BACKEND`: the compute backend failed (e.g. WebGPU device lost).
- * - `BACKEND_UNAVAILABLE`: `backend: 'webgpu'` was asked for where WebGPU cannot start.
+ * - `BACKEND_UNAVAILABLE`: `backend: 'webgpu'` was asked for where WebGPU cannot start, or
+ *   `threads` > 1 on a page that is not cross-origin isolated (no shared memory).
  * - `BUSY`: an estimate overlapped another on the same wasm estimator. The SDK queues each
  *   estimator's calls, so no {@link MaskedFusion} call rejects with it; only the raw wasm API does.
  *

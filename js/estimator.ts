@@ -42,9 +42,67 @@ function reporter(onProgress: ((p: LoadProgress) => void) | undefined, phase: Lo
   };
 }
 
+/** The most CPU threads `threads: 'auto'` picks (a number may ask for up to {@link MAX_THREADS}). */
+const MAX_AUTO_THREADS = 8;
+/** The most CPU threads `threads` may ask for (`src/web/threads.rs`). */
+const MAX_THREADS = 64;
+
+/** Why this page has no WebGPU adapter for `backend: 'auto'`, or `undefined` when it has one. */
+async function noWebGpuReason(): Promise<string | undefined> {
+  const gpu = (globalThis as { navigator?: { gpu?: { requestAdapter(): Promise<unknown> } } }).navigator?.gpu;
+  if (!gpu) return 'navigator.gpu is not available in this browser or context';
+  try {
+    return (await gpu.requestAdapter()) === null ? 'navigator.gpu.requestAdapter() found no adapter' : undefined;
+  } catch (e) {
+    return `navigator.gpu.requestAdapter() failed: ${e instanceof Error ? e.message : String(e)}`;
+  }
+}
+
+/** What `create` runs: the thread count, and for `'auto'` on the threaded build why it is not WebGPU. */
+interface ThreadPlan {
+  threads: number;
+  /** Set when `backend: 'auto'` goes to the threaded (CPU-only) build. */
+  noWebGpu?: string;
+}
+
+/**
+ * The CPU thread count `create` runs: the `threads` option checked (default 1), or for `'auto'` the
+ * browser's cores (at most {@link MAX_AUTO_THREADS}) where a worker of a cross-origin isolated
+ * page can share memory with its pool, else 1. Threads are the CPU backend's: the threaded build
+ * has no WebGPU, so `backend: 'webgpu'` runs 1 (and rejects a number above 1), and `'auto'`
+ * runs 1 where a WebGPU adapter exists.
+ */
+async function resolveThreads(option: unknown, worker: boolean, backend: BackendPreference): Promise<ThreadPlan> {
+  const isolated = (globalThis as { crossOriginIsolated?: unknown }).crossOriginIsolated === true;
+  const plan = async (threads: number): Promise<ThreadPlan> => {
+    if (threads === 1 || backend === 'cpu') return { threads };
+    const noWebGpu = await noWebGpuReason();
+    return noWebGpu === undefined ? { threads: 1 } : { threads, noWebGpu };
+  };
+  if (option === undefined) return { threads: 1 };
+  if (option === 'auto') {
+    if (!worker || !isolated || backend === 'webgpu') return { threads: 1 };
+    const cores = Math.floor(Number((globalThis as { navigator?: { hardwareConcurrency?: unknown } }).navigator?.hardwareConcurrency ?? 1));
+    return plan(Number.isFinite(cores) ? Math.max(1, Math.min(MAX_AUTO_THREADS, cores)) : 1);
+  }
+  if (typeof option !== 'number' || !Number.isInteger(option) || option < 1 || option > MAX_THREADS) {
+    throw new MaskedFusionError('INVALID_ARGUMENT', `threads must be 'auto' or an integer from 1 to ${MAX_THREADS}, got ${typeof option === 'string' ? `'${option}'` : String(option)}`);
+  }
+  if (option > 1 && backend === 'webgpu') {
+    throw new MaskedFusionError('INVALID_ARGUMENT', `threads: ${option} is for the CPU backend; backend: 'webgpu' runs on the GPU (use backend 'cpu' or 'auto')`);
+  }
+  if (option > 1 && !worker) {
+    throw new MaskedFusionError('INVALID_ARGUMENT', `threads: ${option} needs worker: true (the page's main thread may not wait for a thread pool)`);
+  }
+  if (option > 1 && !isolated) {
+    throw new MaskedFusionError('BACKEND_UNAVAILABLE', `threads: ${option} needs a cross-origin isolated page for shared memory (serve it with Cross-Origin-Opener-Policy: same-origin and Cross-Origin-Embedder-Policy: require-corp); crossOriginIsolated is false here`);
+  }
+  return plan(option);
+}
+
 /** Loads the wasm module here, or starts a worker and loads it there. */
-async function startRuntime(worker: boolean, wasmUrl: string, onBytes: ByteProgress) {
-  if (worker) return { kind: 'worker' as const, connection: await WorkerConnection.start(wasmUrl, onBytes) };
+async function startRuntime(worker: boolean, threads: number, wasmUrl: string, onBytes: ByteProgress) {
+  if (worker) return { kind: 'worker' as const, connection: await WorkerConnection.start(wasmUrl, threads, onBytes) };
   const { loadWasm } = await import('./wasm.js');
   return { kind: 'local' as const, wasm: await loadWasm(wasmUrl, onBytes) };
 }
@@ -74,24 +132,30 @@ export class MaskedFusion {
   readonly fallbackReason: string | undefined;
   /** Whether the networks run in a Web Worker. */
   readonly inWorker: boolean;
+  /**
+   * CPU threads of the WebAssembly backend: the `threads` option's pool (the threaded build, in a
+   * worker of a cross-origin isolated page), else 1; always 1 on WebGPU.
+   */
+  readonly threads: number;
   #engine: Engine;
   #model: ModelInfo;
   #queue = new SerialQueue();
   #disposing: Promise<void> | undefined;
 
-  private constructor(engine: Engine, inWorker: boolean) {
+  private constructor(engine: Engine, inWorker: boolean, threads: number) {
     this.#engine = engine;
     this.#model = { classes: engine.info.classes, hasSegmentation: engine.info.hasSegmentation };
     this.backend = engine.info.backend;
     this.fallbackReason = engine.info.fallbackReason;
     this.inWorker = inWorker;
+    this.threads = threads;
   }
 
   /**
    * Downloads the model (with progress), compiles the wasm module (concurrently) and loads the
    * networks on the backend. Rejects with `BACKEND_UNAVAILABLE` for `backend: 'webgpu'` without
-   * WebGPU, `INVALID_WEIGHTS` for bytes that are not a valid bundle, `NO_DEFAULT_MODEL`,
-   * `NETWORK`, `WORKER` or `INVALID_ARGUMENT`.
+   * WebGPU or for `threads` > 1 on a page that is not cross-origin isolated, `INVALID_WEIGHTS` for
+   * bytes that are not a valid bundle, `NO_DEFAULT_MODEL`, `NETWORK`, `WORKER` or `INVALID_ARGUMENT`.
    */
   static async create(options: CreateOptions): Promise<MaskedFusion> {
     if (typeof options !== 'object' || options === null || options.model === undefined) {
@@ -102,7 +166,9 @@ export class MaskedFusion {
       throw new MaskedFusionError('INVALID_ARGUMENT', `backend must be 'auto', 'webgpu' or 'cpu', got '${String(backend)}'`);
     }
     const worker = options.worker === true;
-    const runtime = startRuntime(worker, resolveWasmUrl(options.wasmUrl), reporter(options.onProgress, 'compile'));
+    const { threads, noWebGpu } = await resolveThreads(options.threads, worker, backend);
+    const wasmUrl = threads > 1 ? resolveWasmUrl(options.wasmThreadsUrl, true) : resolveWasmUrl(options.wasmUrl);
+    const runtime = startRuntime(worker, threads, wasmUrl, reporter(options.onProgress, 'compile'));
     const model = loadModel(options.model, options.cache === true, reporter(options.onProgress, 'download'));
     let rt: Awaited<typeof runtime>;
     let m: Awaited<typeof model>;
@@ -118,7 +184,9 @@ export class MaskedFusion {
     let engine: Engine;
     if (rt.kind === 'worker') {
       try {
-        engine = await WorkerEngine.create(rt.connection, m === 'default' ? m : m.bytes, m !== 'default' && m.owned, backend);
+        // The threaded build is CPU-only: 'auto' goes there only without a WebGPU adapter, and says so.
+        engine = await WorkerEngine.create(rt.connection, m === 'default' ? m : m.bytes, m !== 'default' && m.owned, noWebGpu === undefined ? backend : 'cpu');
+        if (noWebGpu !== undefined) engine.info.fallbackReason = noWebGpu;
       } catch (e) {
         rt.connection.terminate();
         throw toMaskedFusionError(e);
@@ -127,7 +195,7 @@ export class MaskedFusion {
       engine = await LocalEngine.create(rt.wasm, m === 'default' ? m : m.bytes, backend);
     }
     init(1, 1);
-    return new MaskedFusion(engine, worker);
+    return new MaskedFusion(engine, worker, rt.kind === 'worker' ? rt.connection.threads : 1);
   }
 
   /** {@link MaskedFusion.create} with `worker: true`. */

@@ -7,7 +7,7 @@ import type { BackendPreference, MemoryUsage, PinholeIntrinsics } from './types.
 
 /** Page → worker. */
 export type WorkerRequest =
-  | { id: number; kind: 'load'; wasmUrl: string }
+  | { id: number; kind: 'load'; wasmUrl: string; threads: number; panicChannel: string }
   | { id: number; kind: 'create'; model: Uint8Array | 'default'; backend: BackendPreference }
   | { id: number; kind: 'estimate'; request: FrameRequest }
   | { id: number; kind: 'projection'; k: PinholeIntrinsics; width: number; height: number; near: number; far: number }
@@ -22,7 +22,8 @@ export type WorkerReply =
 
 /** The reply value of each request kind. */
 export interface WorkerValues {
-  load: null;
+  /** The CPU backend's thread count in the worker. */
+  load: { threads: number };
   create: EngineInfo;
   estimate: unknown;
   projection: Float32Array;

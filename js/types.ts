@@ -52,11 +52,34 @@ export interface CreateOptions {
   /** Run the networks in a module Web Worker, keeping the page responsive. Default `false`. */
   worker?: boolean;
   /**
+   * CPU threads of the WebAssembly backend (its convolutions and matrix products), with
+   * `worker: true` only. Default 1. `'auto'`: `navigator.hardwareConcurrency` threads (at most 8)
+   * where the page is cross-origin isolated (`crossOriginIsolated`: served with
+   * `Cross-Origin-Opener-Policy: same-origin` and `Cross-Origin-Embedder-Policy: require-corp`,
+   * which shared memory needs), else 1. Threads pay off for large networks (the reference preset
+   * ran 1.9× faster on 2 threads in tests) and can cost small ones more than they save (the lite
+   * preset ran about 1.4× slower on 2 cores), so measure with your model. An integer from 1 to 64
+   * asks for exactly that many; more
+   * than 1 rejects with `INVALID_ARGUMENT` without `worker: true` and with `BACKEND_UNAVAILABLE`
+   * on a page that is not isolated. More than 1 loads the threaded build
+   * (`wasm-threads/maskedfusion_bg.wasm`, see `wasmThreadsUrl`) in the worker, which becomes one
+   * of the threads, and starts a nested worker for each other one. Read the result back from {@link MaskedFusion.threads}. Threads are the CPU
+   * backend's: the threaded build has no WebGPU, so `backend: 'webgpu'` runs 1 thread (a number
+   * above 1 rejects with `INVALID_ARGUMENT`) and `backend: 'auto'` runs 1 where the page has a
+   * WebGPU adapter, which it then uses.
+   */
+  threads?: number | 'auto';
+  /**
    * Where `maskedfusion_bg.wasm` is; default: next to the SDK (`./wasm/maskedfusion_bg.wasm`
    * relative to its module, which bundlers such as Vite rewrite to the emitted asset). The first
    * estimator on a thread decides: later ones share its wasm instance.
    */
   wasmUrl?: string | URL;
+  /**
+   * Where the threaded build's `maskedfusion_bg.wasm` is, for `threads` > 1; default: next to the
+   * SDK (`./wasm-threads/maskedfusion_bg.wasm`, rewritten by bundlers like {@link wasmUrl}).
+   */
+  wasmThreadsUrl?: string | URL;
   /**
    * Keep downloaded models in the browser's Cache API (cache `maskedfusion-models`, keyed by URL)
    * and read them from there next time. Default `false`. Use versioned URLs: a cached model is not

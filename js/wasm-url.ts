@@ -11,8 +11,13 @@ export function defaultWasmUrl(): string {
   return new URL('./wasm/maskedfusion_bg.wasm', import.meta.url).href;
 }
 
-/** `url` (or the default) as an absolute URL, for fetches from a worker. */
-export function resolveWasmUrl(url: string | URL | undefined): string {
-  if (url === undefined) return defaultWasmUrl();
+/** The threaded build's module, `wasm-threads/maskedfusion_bg.wasm` next to this module. */
+export function defaultThreadedWasmUrl(): string {
+  return new URL('./wasm-threads/maskedfusion_bg.wasm', import.meta.url).href;
+}
+
+/** `url` (or the default of the single-threaded or threaded build) as an absolute URL, for fetches from a worker. */
+export function resolveWasmUrl(url: string | URL | undefined, threaded = false): string {
+  if (url === undefined) return threaded ? defaultThreadedWasmUrl() : defaultWasmUrl();
   return new URL(url, typeof location === 'object' ? location.href : undefined).href;
 }

@@ -32,8 +32,16 @@ export class WorkerConnection {
     worker.addEventListener('messageerror', () => this.#die(new MaskedFusionError('WORKER', 'a message from the maskedfusion worker could not be read')));
   }
 
-  /** Starts the worker and loads the wasm module in it. */
-  static async start(wasmUrl: string, onBytes: ByteProgress): Promise<WorkerConnection> {
+  /** The CPU backend's thread count in the worker (its pool's size, or 1). */
+  threads = 1;
+  /**
+   * Where the threaded build's pool workers report a Rust panic (`pool.ts`): the estimator worker
+   * then waits on the dead thread forever and cannot answer, so the page must hear it directly.
+   */
+  #panics: BroadcastChannel | undefined;
+
+  /** Starts the worker and loads the wasm module in it (`threads` > 1: the threaded build, with a pool of that size). */
+  static async start(wasmUrl: string, threads: number, onBytes: ByteProgress): Promise<WorkerConnection> {
     let worker: Worker;
     try {
       worker = new Worker(new URL('./worker.js', import.meta.url), { type: 'module', name: 'maskedfusion' });
@@ -41,8 +49,16 @@ export class WorkerConnection {
       throw new MaskedFusionError('WORKER', `cannot start the maskedfusion worker (module workers must come from the page origin): ${e instanceof Error ? e.message : String(e)}`, { cause: e });
     }
     const connection = new WorkerConnection(worker);
+    let panicChannel = '';
+    if (threads > 1) {
+      panicChannel = `maskedfusion-pool-panic-${Date.now().toString(36)}-${Math.random().toString(36).slice(2)}`;
+      connection.#panics = new BroadcastChannel(panicChannel);
+      connection.#panics.onmessage = (e: MessageEvent<unknown>) => {
+        connection.#die(new MaskedFusionError('INTERNAL', `${String(e.data)} — in a pool thread; this estimator's worker is unusable now`));
+      };
+    }
     try {
-      await connection.call({ kind: 'load', wasmUrl }, [], onBytes);
+      connection.threads = (await connection.call({ kind: 'load', wasmUrl, threads, panicChannel }, [], onBytes)).threads;
     } catch (e) {
       connection.terminate();
       throw e;
@@ -81,6 +97,8 @@ export class WorkerConnection {
 
   #die(error: MaskedFusionError): void {
     this.#dead ??= error;
+    this.#panics?.close();
+    this.#panics = undefined;
     for (const p of this.#pending.values()) p.reject(error);
     this.#pending.clear();
     this.#worker.terminate();

@@ -5,13 +5,15 @@
 
 import { LocalEngine, glProjection, readMemoryUsage } from './engine.js';
 import { MaskedFusionError, serializeError } from './errors.js';
+import { isPoolThreadStart, runPoolThread, startPool, type PoolThreadReply } from './pool.js';
 import type { WorkerReply, WorkerRequest } from './protocol.js';
-import { loadWasm, type Glue } from './wasm.js';
+import { loadWasm, loadedWasmModule, type Glue, type ThreadedGlue } from './wasm.js';
 
 /** The part of `DedicatedWorkerGlobalScope` used here (the DOM lib does not declare it). */
 interface WorkerScope {
-  postMessage(message: WorkerReply, transfer?: Transferable[]): void;
+  postMessage(message: WorkerReply | PoolThreadReply, transfer?: Transferable[]): void;
   addEventListener(type: 'message', listener: (event: MessageEvent<WorkerRequest>) => void): void;
+  location: { href: string };
 }
 
 const scope = globalThis as unknown as WorkerScope;
@@ -30,9 +32,14 @@ function needEngine(): LocalEngine {
 
 async function handle(msg: WorkerRequest): Promise<{ value: unknown; transfer?: Transferable[] }> {
   switch (msg.kind) {
-    case 'load':
-      wasm = await loadWasm(msg.wasmUrl, (loaded, total) => scope.postMessage({ id: msg.id, kind: 'progress', loaded, total }));
-      return { value: null };
+    case 'load': {
+      const threaded = msg.threads > 1;
+      const loaded = await loadWasm(msg.wasmUrl, (loaded, total) => scope.postMessage({ id: msg.id, kind: 'progress', loaded, total }), threaded);
+      const module = loadedWasmModule();
+      if (threaded && module) await startPool(loaded as unknown as ThreadedGlue, module, msg.threads, scope.location.href, msg.panicChannel);
+      wasm = loaded;
+      return { value: { threads: loaded.poolThreads() } };
+    }
     case 'create':
       engine = await LocalEngine.create(needWasm(), msg.model, msg.backend);
       return { value: engine.info };
@@ -52,9 +59,18 @@ async function handle(msg: WorkerRequest): Promise<{ value: unknown; transfer?: 
 }
 
 scope.addEventListener('message', (event) => {
-  const msg = event.data;
+  const msg: unknown = event.data;
+  // A pool worker of the threaded build (`pool.ts`): it never takes requests.
+  if (isPoolThreadStart(msg)) {
+    void runPoolThread(msg, (reply) => scope.postMessage(reply));
+    return;
+  }
+  handleRequest(msg as WorkerRequest);
+});
+
+function handleRequest(msg: WorkerRequest): void {
   handle(msg).then(
     ({ value, transfer }) => scope.postMessage({ id: msg.id, kind: 'ok', value }, transfer ?? []),
     (e: unknown) => scope.postMessage({ id: msg.id, kind: 'error', error: serializeError(e) }),
   );
-});
+}

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Builds the npm package into pkg/: the wasm32 library through wasm-bindgen (pkg/wasm/), then the
+# Builds the npm package into pkg/: the wasm32 library through wasm-bindgen, single-threaded
+# (pkg/wasm/) and threaded (pkg/wasm-threads/, a nightly build with shared memory), then the
 # TypeScript SDK (js/ → pkg/). `--release` also shrinks the wasm with wasm-opt -Oz (35 → 18.6 MB,
 # gzip 5.6 → 4.7 MB; about 4 minutes on 2 idle cores); without it the wasm is the plain release build.
 set -euo pipefail
@@ -15,18 +16,32 @@ for arg in "$@"; do
   esac
 done
 
+source scripts/toolchain.sh
+
 cargo build --release --target wasm32-unknown-unknown --lib
 wasm="$CARGO_TARGET_DIR/wasm32-unknown-unknown/release/maskedfusion.wasm"
+# The threaded build (feature `threads`: a rayon pool over Web Workers, `src/web/threads.rs`), for
+# cross-origin isolated pages. Its own target dir: other flags, another compiler.
+threads_target="$CARGO_TARGET_DIR/wasm-threads"
+CARGO_TARGET_DIR="$threads_target" CARGO_TARGET_WASM32_UNKNOWN_UNKNOWN_RUSTFLAGS="$MF_THREADS_RUSTFLAGS" \
+  cargo "+$MF_NIGHTLY" build --release --target wasm32-unknown-unknown --lib --features threads -Z build-std=panic_abort,std
+wasm_threads="$threads_target/wasm32-unknown-unknown/release/maskedfusion.wasm"
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
 if [ "$optimize" = 1 ]; then
   # Before wasm-bindgen, not after: Debian's binaryen (v108) breaks the externref table that
   # wasm-bindgen adds (instantiation then fails in Table.set). v108 also needs the features spelled out.
-  tmp=$(mktemp -d)
-  trap 'rm -rf "$tmp"' EXIT
-  wasm-opt -Oz --enable-simd --enable-bulk-memory --enable-nontrapping-float-to-int --enable-sign-ext \
-    --enable-mutable-globals --enable-multivalue --enable-reference-types -o "$tmp/maskedfusion.wasm" "$wasm"
+  features=(--enable-simd --enable-bulk-memory --enable-nontrapping-float-to-int --enable-sign-ext
+    --enable-mutable-globals --enable-multivalue --enable-reference-types)
+  wasm-opt -Oz "${features[@]}" -o "$tmp/maskedfusion.wasm" "$wasm"
+  wasm-opt -Oz "${features[@]}" --enable-threads -o "$tmp/maskedfusion-threads.wasm" "$wasm_threads"
   wasm="$tmp/maskedfusion.wasm"
+  wasm_threads="$tmp/maskedfusion-threads.wasm"
 fi
 rm -rf pkg
 wasm-bindgen --target web --out-name maskedfusion --out-dir pkg/wasm "$wasm"
+# wasm-bindgen names its output after the input file.
+cp "$wasm_threads" "$tmp/maskedfusion.wasm.threads" && mkdir -p "$tmp/threads" && mv "$tmp/maskedfusion.wasm.threads" "$tmp/threads/maskedfusion.wasm"
+wasm-bindgen --target web --out-name maskedfusion --out-dir pkg/wasm-threads "$tmp/threads/maskedfusion.wasm"
 npx tsc -p js/tsconfig.json
 node scripts/check-pkg.mjs

@@ -33,6 +33,12 @@ const TYPES = {
   '.md': 'text/plain; charset=utf-8',
 };
 
+/**
+ * Sent with every response: they make the page cross-origin isolated, so that the SDK's CPU
+ * backend can run on several threads (shared memory). Everything the page loads is same-origin.
+ */
+const ISOLATION = { 'Cross-Origin-Opener-Policy': 'same-origin', 'Cross-Origin-Embedder-Policy': 'require-corp' };
+
 /** The default mounts, URL prefix → folder. */
 export function defaultMounts() {
   return {
@@ -109,7 +115,7 @@ export async function startDemoServer({ port = 8080, host = '127.0.0.1', mounts 
     const url = new URL(req.url ?? '/', 'http://localhost');
     log.push({ method: req.method, path: url.pathname, range: req.headers.range });
     const send = (status, body, type = 'text/plain; charset=utf-8', extra = {}) => {
-      res.writeHead(status, { 'Content-Type': type, 'Content-Length': Buffer.byteLength(body), 'Cache-Control': 'no-cache', ...extra });
+      res.writeHead(status, { 'Content-Type': type, 'Content-Length': Buffer.byteLength(body), 'Cache-Control': 'no-cache', ...ISOLATION, ...extra });
       res.end(req.method === 'HEAD' ? undefined : body);
     };
     if (req.method !== 'GET' && req.method !== 'HEAD') return send(405, 'GET or HEAD only', undefined, { Allow: 'GET, HEAD' });
@@ -133,7 +139,7 @@ export async function startDemoServer({ port = 8080, host = '127.0.0.1', mounts 
     }
     if (!st.isFile()) return send(404, 'not found');
     const type = TYPES[extname(file).toLowerCase()] ?? 'application/octet-stream';
-    const headers = { 'Content-Type': type, 'Accept-Ranges': 'bytes', 'Cache-Control': 'no-cache', 'Last-Modified': st.mtime.toUTCString() };
+    const headers = { 'Content-Type': type, 'Accept-Ranges': 'bytes', 'Cache-Control': 'no-cache', 'Last-Modified': st.mtime.toUTCString(), ...ISOLATION };
     const range = req.headers.range ? parseRange(req.headers.range, st.size) : null;
     if (range === 'unsatisfiable') return send(416, 'range not satisfiable', undefined, { 'Content-Range': `bytes */${st.size}` });
     if (range) {

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Installs, idempotently, what the tests need and a fresh machine lacks: the wasm32 target,
+# Installs, idempotently, what the tests need and a fresh machine lacks: the wasm32 target, the
+# pinned nightly of the threaded wasm build,
 # wasm-bindgen-cli pinned to the wasm-bindgen version in Cargo.lock, wasm-pack, and Debian's
 # chromium + chromium-driver + binaryen (wasm-opt). Nothing is downloaded at test time.
 set -euo pipefail
@@ -15,6 +16,15 @@ fi
 if ! rustup target list --installed | grep -qx wasm32-unknown-unknown; then
   echo "setup: adding the wasm32-unknown-unknown target"
   rustup target add wasm32-unknown-unknown
+fi
+
+# The threaded wasm build's pinned nightly, with the std sources it rebuilds (scripts/toolchain.sh).
+source scripts/toolchain.sh
+if ! rustup run "$MF_NIGHTLY" rustc --version >/dev/null 2>&1 \
+  || ! rustup component list --installed --toolchain "$MF_NIGHTLY" 2>/dev/null | grep -q '^rust-src' \
+  || ! rustup target list --installed --toolchain "$MF_NIGHTLY" 2>/dev/null | grep -qx wasm32-unknown-unknown; then
+  echo "setup: installing $MF_NIGHTLY (rust-src, wasm32-unknown-unknown) for the threaded wasm build"
+  rustup toolchain install "$MF_NIGHTLY" --profile minimal --component rust-src --target wasm32-unknown-unknown
 fi
 
 wb_version=$(awk '/^name = "wasm-bindgen"$/{getline; gsub(/version = |"/, ""); print; exit}' Cargo.lock)

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Packaging test: `npm pack` the built pkg/, install the tarball into a fresh Vite app (in the
 # git-ignored .work/vite-app; only the npm registry is contacted, for Vite itself, and npm's cache
-# usually answers), `vite build` it, and check that the wasm and the worker are emitted. The app is
+# usually answers), `vite build` it, and check that both wasm builds and the worker are emitted. The app is
 # also type-checked against the package's .d.ts.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -41,6 +41,8 @@ const log = (p: LoadProgress) => (out.textContent = `${p.phase} ${p.loaded}/${p.
 async function main(): Promise<void> {
   const est = await MaskedFusion.create({ model: '/lm.mfb', backend: 'auto', onProgress: log });
   const inWorker = await MaskedFusion.createInWorker({ model: '/lm.mfb', backend: 'cpu' });
+  // The threaded build: the test serves the app cross-origin isolated.
+  const threaded = await MaskedFusion.createInWorker({ model: '/lm.mfb', backend: 'cpu', threads: 2 });
   const projection: Float32Array = await cameraProjection({ K: [572, 0, 325, 0, 573, 242, 0, 0, 1] }, 640, 480, 0.01, 10);
   const result: PoseResult = await est.estimatePoses(
     { data: new Uint8Array(640 * 480 * 3), width: 640, height: 480, channels: 3 },
@@ -48,7 +50,17 @@ async function main(): Promise<void> {
     { fx: 572, fy: 573, cx: 325, cy: 242 },
     { masks: { labels: new Uint8Array(640 * 480), width: 640, height: 480 } },
   );
-  out.textContent = `${est.backend} ${inWorker.inWorker} ${projection.length} ${result.objects.map(toThreeMatrix).length}`;
+  const rgb = new Uint8Array(640 * 480 * 3).fill(128);
+  const depth = new Uint16Array(640 * 480).fill(800);
+  const labels = new Uint8Array(640 * 480);
+  for (let y = 200; y < 280; y++) labels.fill(1, y * 640 + 280, y * 640 + 360);
+  const posed: PoseResult = await threaded.estimatePoses(
+    { data: rgb, width: 640, height: 480, channels: 3 },
+    { data: depth, width: 640, height: 480, scale: 0.001 },
+    { fx: 572, fy: 573, cx: 325, cy: 242 },
+    { masks: { labels, width: 640, height: 480 } },
+  );
+  out.textContent = `${est.backend} ${inWorker.inWorker} ${projection.length} ${result.objects.map(toThreeMatrix).length} ${threaded.threads} ${posed.objects.length}`;
 }
 
 main().catch((e: unknown) => {
@@ -70,24 +82,28 @@ npm install --no-audit --no-fund --prefer-offline --loglevel=error
 "$root/node_modules/.bin/tsc" -p tsconfig.json
 npx vite build --logLevel warn
 
-wasm_size=$(stat -c %s "$root/pkg/wasm/maskedfusion_bg.wasm")
+# Two wasm assets: the single-threaded build and the threaded one, each referred to by a script.
 shopt -s nullglob
 emitted=(dist/assets/*.wasm)
-if [ "${#emitted[@]}" -eq 0 ]; then
-  echo "test-pack: FAIL: vite build emitted no .wasm asset" >&2
+if [ "${#emitted[@]}" -ne 2 ]; then
+  echo "test-pack: FAIL: vite build emitted ${#emitted[@]} .wasm assets, expected 2 (single-threaded and threaded)" >&2
   exit 1
 fi
-for f in "${emitted[@]}"; do
-  if [ "$(stat -c %s "$f")" != "$wasm_size" ]; then
-    echo "test-pack: FAIL: $f is not the package's wasm ($(stat -c %s "$f") vs $wasm_size bytes)" >&2
+for build in wasm wasm-threads; do
+  size=$(stat -c %s "$root/pkg/$build/maskedfusion_bg.wasm")
+  match=""
+  for f in "${emitted[@]}"; do
+    if [ "$(stat -c %s "$f")" = "$size" ]; then match="$f"; fi
+  done
+  if [ -z "$match" ]; then
+    echo "test-pack: FAIL: no emitted .wasm is the package's pkg/$build module ($size bytes)" >&2
+    exit 1
+  fi
+  if ! grep -rqF "$(basename "$match")" dist/assets/*.js; then
+    echo "test-pack: FAIL: no emitted script refers to $(basename "$match") (pkg/$build)" >&2
     exit 1
   fi
 done
-wasm_name=$(basename "${emitted[0]}")
-if ! grep -rqF "$wasm_name" dist/assets/*.js; then
-  echo "test-pack: FAIL: no emitted script refers to $wasm_name" >&2
-  exit 1
-fi
 worker=(dist/assets/worker*.js)
 if [ "${#worker[@]}" -eq 0 ]; then
   echo "test-pack: FAIL: vite build emitted no worker chunk" >&2

@@ -157,7 +157,7 @@ impl Filters {
                 }
             }
         };
-        for_each(c_n, &channel);
+        for_each(c_n, c_n * k_n * a * (3 * 3 + 3 * a), &channel);
         Some(Self {
             tile,
             channels,
@@ -323,7 +323,7 @@ fn conv3x3_chunked(
             }
         };
         let scratch_len = a * a * c_n;
-        for_each_chunk(tc, scratch_len, &input_tile);
+        for_each_chunk(tc, scratch_len, tc * a * a * c_n * a, &input_tile);
 
         // α² gemms: M[ξ] = V[ξ] · U[ξ], [T, C]·[C, K].
         let mm = buffer(&mut buffers.m, a * a * tc * k_n);
@@ -357,7 +357,7 @@ fn conv3x3_chunked(
                 );
             }
         };
-        for_each(a * a, &gemm_xi);
+        for_each(a * a, a * a * tc * c_n * k_n, &gemm_xi);
 
         // Output transform: Y = Aᵀ M A per tile, into NHWC (NCHW below).
         let at = tile.at();
@@ -407,7 +407,7 @@ fn conv3x3_chunked(
                 }
             }
         };
-        for_each_chunk(tc, m * a * k_n + k_n, &output_tile);
+        for_each_chunk(tc, m * a * k_n + k_n, tc * a * a * k_n * m, &output_tile);
     }
 
     let mut y = vec![0.0f32; b_n * k_n * oh * ow];
@@ -462,23 +462,36 @@ fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
             }
         }
     };
-    for_each(rows.div_ceil(BLOCK), &block);
+    for_each(rows.div_ceil(BLOCK), rows * cols, &block);
 }
 
-/// Runs `f(i)` for `i in 0..n`, on rayon's pool natively.
-fn for_each(n: usize, f: &(dyn Fn(usize) + Sync)) {
-    #[cfg(not(target_arch = "wasm32"))]
+/// Below this many multiply-adds (or moved values) a loop runs on the calling thread: waking the
+/// pool costs more than it saves. In the browser a wake-up goes through `Atomics.notify` and a
+/// worker's `Atomics.wait`, tens of microseconds, so the bar is higher there.
+const PARALLEL_MIN_WORK: usize = if cfg!(target_arch = "wasm32") { 1 << 21 } else { 1 << 16 };
+
+/// Runs `f(i)` for `i in 0..n`, on rayon's pool natively and in the threaded wasm build when the
+/// loop's `work` (about its multiply-adds) is worth it.
+fn for_each(n: usize, work: usize, f: &(dyn Fn(usize) + Sync)) {
+    if work < PARALLEL_MIN_WORK {
+        return (0..n).for_each(f);
+    }
+    #[cfg(any(not(target_arch = "wasm32"), feature = "threads"))]
     {
         use rayon::prelude::*;
         (0..n).into_par_iter().for_each(f);
     }
-    #[cfg(target_arch = "wasm32")]
+    #[cfg(all(target_arch = "wasm32", not(feature = "threads")))]
     (0..n).for_each(f);
 }
 
 /// Runs `f(i, scratch)` for `i in 0..n` in chunks, each chunk with its own scratch buffer.
-fn for_each_chunk<F: Fn(usize, &mut [f32]) + Sync>(n: usize, scratch_len: usize, f: &F) {
-    #[cfg(not(target_arch = "wasm32"))]
+fn for_each_chunk<F: Fn(usize, &mut [f32]) + Sync>(n: usize, scratch_len: usize, work: usize, f: &F) {
+    if work < PARALLEL_MIN_WORK {
+        let mut scratch = vec![0.0f32; scratch_len];
+        return run_range(f, 0..n, &mut scratch);
+    }
+    #[cfg(any(not(target_arch = "wasm32"), feature = "threads"))]
     {
         use rayon::prelude::*;
         let chunk = n.div_ceil(4 * rayon::current_num_threads().max(1)).max(1);
@@ -487,7 +500,7 @@ fn for_each_chunk<F: Fn(usize, &mut [f32]) + Sync>(n: usize, scratch_len: usize,
             run_range(f, c * chunk..((c + 1) * chunk).min(n), &mut scratch);
         });
     }
-    #[cfg(target_arch = "wasm32")]
+    #[cfg(all(target_arch = "wasm32", not(feature = "threads")))]
     {
         let mut scratch = vec![0.0f32; scratch_len];
         run_range(f, 0..n, &mut scratch);

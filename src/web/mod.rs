@@ -17,6 +17,17 @@ use std::cell::RefCell;
 use std::rc::Rc;
 use wasm_bindgen::prelude::*;
 
+#[cfg(feature = "threads")]
+mod threads;
+
+/// The number of threads the CPU backend uses; always 1 in the single-threaded build (the
+/// threaded one, feature `threads`, also exports `buildThreadPool` and `runPoolThread`).
+#[cfg(not(feature = "threads"))]
+#[wasm_bindgen(js_name = poolThreads)]
+pub fn pool_threads() -> usize {
+    1
+}
+
 /// The embedded default model (`models/default.mfb`), when the build found one.
 #[cfg(mf_default_model)]
 static DEFAULT_MODEL: &[u8] = include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/models/default.mfb"));
@@ -145,7 +156,14 @@ pub fn default_model() -> Vec<u8> {
     DEFAULT_MODEL.to_vec()
 }
 
+/// The threaded build has no WebGPU backend (see `Cargo.toml`): the SDK loads it for the CPU only.
+#[cfg(target_feature = "atomics")]
+async fn webgpu_device() -> Result<Device, String> {
+    Err("this is the threaded CPU build of maskedfusion, which has no WebGPU backend (the SDK runs WebGPU on its single-threaded build)".to_string())
+}
+
 /// The WebGPU device, created once per page or worker (burn refuses a second initialisation).
+#[cfg(not(target_feature = "atomics"))]
 async fn webgpu_device() -> Result<Device, String> {
     thread_local! {
         static DEVICE: RefCell<Option<Result<Device, String>>> = const { RefCell::new(None) };

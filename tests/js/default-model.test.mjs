@@ -10,46 +10,16 @@
 // Without one: 'default' rejects with NO_DEFAULT_MODEL in the page, in a worker and at the top
 // level, and input errors still come first.
 import assert from 'node:assert/strict';
-import { existsSync, readFileSync } from 'node:fs';
-import { join } from 'node:path';
+import { readFileSync } from 'node:fs';
 import { after, before, test } from 'node:test';
 import { readBundle } from '../../www/js/bundle.js';
 import { assertError } from './checks.mjs';
-import { openHarness, ROOT } from './harness.mjs';
-import { decodePng } from './png.mjs';
-
-const DEFAULT_MODEL = join(ROOT, 'models/default.mfb');
-const HAS_DEFAULT = existsSync(DEFAULT_MODEL);
-const SAMPLES = JSON.parse(readFileSync(join(ROOT, 'samples/index.json'), 'utf8')).filter((s) => s.verified);
+import { openHarness } from './harness.mjs';
+import { checkAgainstGroundTruth, DEFAULT_MODEL, HAS_DEFAULT, loadSample, SAMPLES } from './samples.mjs';
 
 let h;
 before(async () => (h = await openHarness()));
 after(() => h?.close());
-
-/** A sample folder as estimatePoses inputs (base64, decoded in the page) plus its ground truth. */
-function loadSample(dir) {
-  const d = join(ROOT, 'samples', dir);
-  const rgb = decodePng(join(d, 'rgb.png'));
-  const depth = decodePng(join(d, 'depth.png'));
-  const label = decodePng(join(d, 'label.png'));
-  const camera = JSON.parse(readFileSync(join(d, 'camera.json'), 'utf8'));
-  const gt = JSON.parse(readFileSync(join(d, 'scene_gt.json'), 'utf8'));
-  const b64 = (typed) => Buffer.from(typed.buffer, typed.byteOffset, typed.byteLength).toString('base64');
-  return {
-    frame: {
-      width: rgb.width,
-      height: rgb.height,
-      channels: rgb.channels,
-      rgb: b64(rgb.data),
-      depth: b64(Uint16Array.from(depth.data)),
-      scale: (camera.depth_scale ?? 1) / 1000,
-      label: b64(label.data),
-      K: camera.cam_K,
-      ids: [...new Set(gt.map((g) => g.obj_id))].filter((id) => label.data.includes(id)),
-    },
-    gt,
-  };
-}
 
 /** In the page: estimates of the frame with `create` options (null = top-level estimatePoses). */
 async function estimate(frame, create, extra = {}) {
@@ -71,36 +41,6 @@ async function estimate(frame, create, extra = {}) {
     await est.dispose();
     return out;
   }, { frame, create, extra });
-}
-
-/** Mean distance of model points under two poses (ADD), or to the closest point (ADD-S). */
-function addError(points, a, b, symmetric) {
-  const apply = (R, t, p) => [0, 1, 2].map((r) => R[3 * r] * p[0] + R[3 * r + 1] * p[1] + R[3 * r + 2] * p[2] + t[r]);
-  const pa = points.map((p) => apply(a.R, a.t, p));
-  const pb = points.map((p) => apply(b.R, b.t, p));
-  const d = (x, y) => Math.hypot(x[0] - y[0], x[1] - y[1], x[2] - y[2]);
-  let sum = 0;
-  for (let i = 0; i < pa.length; i++) {
-    sum += symmetric ? Math.min(...pb.map((q) => d(pa[i], q))) : d(pa[i], pb[i]);
-  }
-  return sum / pa.length;
-}
-
-function checkAgainstGroundTruth(t, name, objects, sample, bundle) {
-  const classes = new Map(bundle.classes.map((c) => [c.obj_id, c]));
-  assert.deepEqual(objects.map((o) => o.classId).sort(), [...sample.frame.ids].sort(), `${name}: the annotated objects`);
-  for (const o of objects) {
-    const g = sample.gt.find((x) => x.obj_id === o.classId);
-    const c = classes.get(o.classId);
-    const mesh = bundle.meshes.get(o.classId);
-    const pts = [];
-    for (let i = 0; i < mesh.positions.length; i += 3 * Math.max(1, Math.floor(mesh.positions.length / 3 / 500))) {
-      pts.push([mesh.positions[i], mesh.positions[i + 1], mesh.positions[i + 2]]);
-    }
-    const err = addError(pts, { R: o.rotation, t: o.translation }, { R: g.cam_R_m2c, t: g.cam_t_m2c.map((v) => v / 1000) }, c.symmetric);
-    t.diagnostic(`${name}: ${c.name} ADD${c.symmetric ? '-S' : ''} ${(1000 * err).toFixed(1)} mm (0.1 d = ${(100 * c.diameter).toFixed(1)} mm)`);
-    assert.ok(err < 0.1 * c.diameter, `${name}: ${c.name}: ADD(-S) ${(1000 * err).toFixed(1)} mm ≥ 0.1 d`);
-  }
 }
 
 if (HAS_DEFAULT) {

@@ -60,9 +60,10 @@ function fixtureRoutes() {
 
 /**
  * Starts the server and Chromium and opens the test page. `hideWebGpu` removes `navigator.gpu`
- * before any script runs (a browser without WebGPU); `chromiumArgs` are added to the defaults.
+ * before any script runs (a browser without WebGPU); `chromiumArgs` are added to the defaults;
+ * `isolated` serves everything with COOP/COEP, making the page cross-origin isolated.
  */
-export async function openHarness({ hideWebGpu = false, chromiumArgs = [] } = {}) {
+export async function openHarness({ hideWebGpu = false, chromiumArgs = [], isolated = false } = {}) {
   ensureModel();
   const server = await startServer({
     mounts: {
@@ -72,6 +73,7 @@ export async function openHarness({ hideWebGpu = false, chromiumArgs = [] } = {}
       '/samples/': join(ROOT, 'samples'),
     },
     routes: fixtureRoutes(),
+    isolated,
   });
   const browser = await chromium.launch({ executablePath: '/usr/bin/chromium', args: [...CHROMIUM_ARGS, ...chromiumArgs], headless: true });
   const context = await browser.newContext();

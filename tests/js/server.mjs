@@ -14,11 +14,16 @@ const TYPES = {
   '.map': 'application/json',
 };
 
+/** The headers that make a page cross-origin isolated (shared memory, the SDK's threads). */
+export const ISOLATION_HEADERS = { 'Cross-Origin-Opener-Policy': 'same-origin', 'Cross-Origin-Embedder-Policy': 'require-corp' };
+
 /**
  * Serves `mounts` ({ '/prefix/': '/abs/folder' }) and `routes` ({ '/path': () => Buffer }) on
  * 127.0.0.1. Shuts itself down after `idleMs` without requests (a forgotten server never lingers).
+ * `isolated` adds {@link ISOLATION_HEADERS} to every response.
  */
-export async function startServer({ mounts, routes = {}, idleMs = 15 * 60_000 }) {
+export async function startServer({ mounts, routes = {}, idleMs = 15 * 60_000, isolated = false }) {
+  const extra = isolated ? ISOLATION_HEADERS : {};
   const log = [];
   let idle;
   const server = createServer((req, res) => {
@@ -27,7 +32,7 @@ export async function startServer({ mounts, routes = {}, idleMs = 15 * 60_000 })
     const url = new URL(req.url ?? '/', 'http://127.0.0.1');
     log.push({ method: req.method, path: url.pathname });
     const send = (status, body, type = 'text/plain; charset=utf-8') => {
-      res.writeHead(status, { 'Content-Type': type, 'Content-Length': Buffer.byteLength(body), 'Cache-Control': 'no-store' });
+      res.writeHead(status, { 'Content-Type': type, 'Content-Length': Buffer.byteLength(body), 'Cache-Control': 'no-store', ...extra });
       res.end(req.method === 'HEAD' ? undefined : body);
     };
     if (req.method !== 'GET' && req.method !== 'HEAD') return send(405, 'GET or HEAD only');
@@ -46,7 +51,7 @@ export async function startServer({ mounts, routes = {}, idleMs = 15 * 60_000 })
     } catch {
       return send(404, 'not found');
     }
-    res.writeHead(200, { 'Content-Type': TYPES[extname(file)] ?? 'application/octet-stream', 'Content-Length': size, 'Cache-Control': 'no-store' });
+    res.writeHead(200, { 'Content-Type': TYPES[extname(file)] ?? 'application/octet-stream', 'Content-Length': size, 'Cache-Control': 'no-store', ...extra });
     if (req.method === 'HEAD') return res.end();
     createReadStream(file).pipe(res);
   });

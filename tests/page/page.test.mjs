@@ -94,9 +94,9 @@ describe('demo page', () => {
     }
   });
 
-  test('?model=<untrained bundle> → Try a sample → the 8 objects are listed with confidence, translation and timings', async () => {
+  test('?model=<untrained bundle>&threads=2 → Try a sample → the 8 objects are listed with confidence, translation and timings', async () => {
     const logStart = suite.server.log.length;
-    const { page, openMs, log, close } = await suite.open(`?model=${UNTRAINED_URL}&backend=cpu`);
+    const { page, openMs, log, close } = await suite.open(`?model=${UNTRAINED_URL}&backend=cpu&threads=2`);
     try {
       const snap = await modelSettled(page);
       // The SDK downloads the bundle once; the page reads only its header and meshes (byte ranges).
@@ -106,6 +106,9 @@ describe('demo page', () => {
       assert.equal(snap.modelStatus, 'ready', JSON.stringify(snap.error));
       assert.equal(snap.backend, 'cpu');
       assert.equal(snap.inWorker, true, 'the networks run in a Web Worker');
+      // The demo server makes the page cross-origin isolated, so the CPU backend can run threads.
+      assert.equal(await page.evaluate(() => crossOriginIsolated), true);
+      assert.match(await page.textContent('#backend-note'), /CPU \(WebAssembly, 2 threads\) · in a Web Worker/);
       assert.ok(snap.progressEvents > 2, 'the SDK reported progress');
       assert.deepEqual(snap.progressPhases.sort(), ['compile', 'download', 'init']);
       assert.equal(await page.$eval('#progress-fill', (e) => e.style.width), '100%');

@@ -2,8 +2,10 @@
 // estimator and draws the posed models over the frame and in a 3D view.
 //
 // Query parameters: `model=URL` (a .mfb bundle; default: the SDK's 'default' model),
-// `backend=auto|webgpu|cpu` (default auto), `poses=gt|URL` (debug: place the models at BOP
-// ground-truth poses instead of estimating; `gt` = the bundled sample's scene_gt.json).
+// `backend=auto|webgpu|cpu` (default auto), `threads=auto|N` (the CPU backend's threads, default 1;
+// the page is served cross-origin isolated, see scripts/demo.mjs), `poses=gt|URL` (debug: place
+// the models at BOP ground-truth poses instead of estimating; `gt` = the bundled sample's
+// scene_gt.json).
 // `window.mfDemo` exposes the page's state and the object-id render for tests.
 
 import { DemoError, imageIdFromName, parseGtPoses } from './parse.js';
@@ -50,6 +52,7 @@ const state = {
   estimating: false,
   pendingEstimate: false,
   backendPref: 'auto', // what the next estimator asks for: ?backend=, then the switch
+  threads: 1, // the CPU backend's threads: ?threads=auto|N
   toggles: { shaded: true, wireframe: false, axes: true, box: false, masks: false },
 };
 
@@ -137,7 +140,7 @@ function updateBackendUi() {
   }
   let note = '';
   if (state.modelStatus === 'loading') note = 'starting…';
-  else if (est) note = est.fallbackReason ? `auto fell back to the CPU: ${est.fallbackReason}` : `${est.backend === 'webgpu' ? 'WebGPU' : 'CPU (WebAssembly)'} · in a Web Worker`;
+  else if (est) note = est.fallbackReason ? `auto fell back to the CPU: ${est.fallbackReason}` : `${est.backend === 'webgpu' ? 'WebGPU' : `CPU (WebAssembly, ${est.threads} thread${est.threads === 1 ? '' : 's'})`} · in a Web Worker`;
   $('backend-note').textContent = note;
   $('backend-note').title = note;
 }
@@ -173,7 +176,7 @@ async function loadModel(source, backend = state.backendPref) {
   const t0 = performance.now();
   try {
     const model = source.kind === 'url' ? source.url : source.kind === 'bytes' ? source.bytes.slice() : 'default';
-    const created = MF.MaskedFusion.create({ model, backend, worker: true, onProgress });
+    const created = MF.MaskedFusion.create({ model, backend, worker: true, threads: state.threads, onProgress });
     const info =
       sameModel && state.bundle
         ? Promise.resolve(state.bundle)
@@ -809,6 +812,8 @@ async function main() {
   const url = params.get('model');
   const backend = params.get('backend') ?? 'auto';
   state.backendPref = ['auto', 'webgpu', 'cpu'].includes(backend) ? backend : 'auto';
+  const threads = params.get('threads');
+  state.threads = threads === 'auto' ? 'auto' : Number.isInteger(Number(threads)) && Number(threads) >= 1 ? Number(threads) : 1;
   const source = url ? { kind: 'url', url: new URL(url, location.href).href, name: decodeURIComponent(url.split('/').pop() || url) } : { kind: 'default' };
   await loadModel(source);
 }

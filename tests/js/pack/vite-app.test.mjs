@@ -8,9 +8,9 @@ import { chromium } from 'playwright-core';
 import { ensureModel, ROOT } from '../harness.mjs';
 import { startServer } from '../server.mjs';
 
-test('the Vite build of a fresh app runs: create (page and worker), cameraProjection, estimatePoses', async (t) => {
+test('the Vite build of a fresh app runs: create (page, worker, threaded worker), cameraProjection, estimatePoses', async (t) => {
   const model = readFileSync(ensureModel());
-  const server = await startServer({ mounts: { '/': join(ROOT, '.work/vite-app/dist') }, routes: { '/lm.mfb': () => model } });
+  const server = await startServer({ mounts: { '/': join(ROOT, '.work/vite-app/dist') }, routes: { '/lm.mfb': () => model }, isolated: true });
   const browser = await chromium.launch({ executablePath: '/usr/bin/chromium', headless: true, args: ['--no-sandbox', '--headless=new', '--enable-unsafe-webgpu', '--disable-background-networking', '--disable-component-update', '--disable-sync', '--no-first-run'] });
   try {
     const page = await browser.newPage();
@@ -20,7 +20,9 @@ test('the Vite build of a fresh app runs: create (page and worker), cameraProjec
     await page.waitForFunction(() => /^(webgpu|cpu) |: /.test(document.getElementById('out')?.textContent ?? ''), null, { timeout: 120_000 });
     const text = await page.textContent('#out');
     t.diagnostic(`app says: ${text}; fetched ${[...new Set(server.log.map((r) => r.path))].join(' ')}`);
-    assert.match(text, /^(webgpu|cpu) true 16 0$/);
+    // Last two: the threaded estimator's pool size and the object it posed (its pool workers
+    // start from Vite's worker chunk, with the threaded module under its hashed asset name).
+    assert.match(text, /^(webgpu|cpu) true 16 0 2 1$/);
     assert.deepEqual(errors, []);
   } finally {
     await browser.close();
