@@ -66,7 +66,7 @@ interface ThreadPlan {
 }
 
 /**
- * The CPU thread count `create` runs: the `threads` option checked (default 1), or for `'auto'` the
+ * The CPU thread count `create` runs: the `threads` option checked, or for `'auto'` (the default) the
  * browser's cores (at most {@link MAX_AUTO_THREADS}) where a worker of a cross-origin isolated
  * page can share memory with its pool, else 1. Threads are the CPU backend's: the threaded build
  * has no WebGPU, so `backend: 'webgpu'` runs 1 (and rejects a number above 1), and `'auto'`
@@ -79,8 +79,7 @@ async function resolveThreads(option: unknown, worker: boolean, backend: Backend
     const noWebGpu = await noWebGpuReason();
     return noWebGpu === undefined ? { threads: 1 } : { threads, noWebGpu };
   };
-  if (option === undefined) return { threads: 1 };
-  if (option === 'auto') {
+  if (option === undefined || option === 'auto') {
     if (!worker || !isolated || backend === 'webgpu') return { threads: 1 };
     const cores = Math.floor(Number((globalThis as { navigator?: { hardwareConcurrency?: unknown } }).navigator?.hardwareConcurrency ?? 1));
     return plan(Number.isFinite(cores) ? Math.max(1, Math.min(MAX_AUTO_THREADS, cores)) : 1);

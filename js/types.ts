@@ -53,13 +53,12 @@ export interface CreateOptions {
   worker?: boolean;
   /**
    * CPU threads of the WebAssembly backend (its convolutions and matrix products), with
-   * `worker: true` only. Default 1. `'auto'`: `navigator.hardwareConcurrency` threads (at most 8)
+   * `worker: true` only. Default `'auto'`: `navigator.hardwareConcurrency` threads (at most 8)
    * where the page is cross-origin isolated (`crossOriginIsolated`: served with
    * `Cross-Origin-Opener-Policy: same-origin` and `Cross-Origin-Embedder-Policy: require-corp`,
-   * which shared memory needs), else 1. Threads pay off for large networks (the reference preset
-   * ran 1.9× faster on 2 threads in tests) and can cost small ones more than they save (the lite
-   * preset ran about 1.4× slower on 2 cores), so measure with your model. An integer from 1 to 64
-   * asks for exactly that many; more
+   * which shared memory needs), else 1. Large networks gain most (the reference preset's estimate
+   * ran 1.3–1.4× faster on 2 threads than on 1 in headless Chromium on 2 cores; the lite preset's
+   * timed the same). An integer from 1 to 64 asks for exactly that many; more
    * than 1 rejects with `INVALID_ARGUMENT` without `worker: true` and with `BACKEND_UNAVAILABLE`
    * on a page that is not isolated. More than 1 loads the threaded build
    * (`wasm-threads/maskedfusion_bg.wasm`, see `wasmThreadsUrl`) in the worker, which becomes one

@@ -37,7 +37,7 @@ describe('on a cross-origin isolated page', () => {
   before(async () => (h = await openHarness({ isolated: true })));
   after(() => h?.close());
 
-  test("the page is isolated; threads default to 1, and 'auto' picks the cores (at most 8) for a CPU worker, 1 in the page", async () => {
+  test("the page is isolated; threads default to 'auto', which picks the cores (at most 8) for a CPU worker, 1 in the page", async () => {
     const r = await h.run(async () => {
       const plain = await MF.MaskedFusion.create({ model: T.MODEL_URL, backend: 'cpu', worker: true });
       const out = { isolated: crossOriginIsolated, cores: navigator.hardwareConcurrency, plain: plain.threads };
@@ -50,7 +50,7 @@ describe('on a cross-origin isolated page', () => {
       return out;
     });
     assert.equal(r.isolated, true);
-    assert.equal(r.plain, 1);
+    assert.equal(r.plain, Math.min(8, r.cores));
     assert.equal(r.worker, Math.min(8, r.cores));
     assert.equal(r.local, 1);
     assert.ok(h.requests.some((u) => u.endsWith(THREADED_WASM)), 'the threaded build was fetched');
@@ -118,9 +118,9 @@ describe('on a page that is not isolated', () => {
   before(async () => (h = await openHarness()));
   after(() => h?.close());
 
-  test("threads: 'auto' runs 1 thread on the single-threaded build; threads: 2 rejects with BACKEND_UNAVAILABLE", async () => {
+  test("threads: 'auto' (the default) runs 1 thread on the single-threaded build; threads: 2 rejects with BACKEND_UNAVAILABLE", async () => {
     const r = await h.run(async () => {
-      const est = await MF.MaskedFusion.create({ model: T.MODEL_URL, backend: 'cpu', worker: true, threads: 'auto' });
+      const est = await MF.MaskedFusion.create({ model: T.MODEL_URL, backend: 'cpu', worker: true });
       const out = { isolated: crossOriginIsolated, threads: est.threads };
       await est.dispose();
       out.two = await T.errorOf(MF.MaskedFusion.create({ model: T.MODEL_URL, backend: 'cpu', worker: true, threads: 2 }));

@@ -2,7 +2,7 @@
 // estimator and draws the posed models over the frame and in a 3D view.
 //
 // Query parameters: `model=URL` (a .mfb bundle; default: the SDK's 'default' model),
-// `backend=auto|webgpu|cpu` (default auto), `threads=auto|N` (the CPU backend's threads, default 1;
+// `backend=auto|webgpu|cpu` (default auto), `threads=auto|N` (the CPU backend's threads, default auto;
 // the page is served cross-origin isolated, see scripts/demo.mjs), `poses=gt|URL` (debug: place
 // the models at BOP ground-truth poses instead of estimating; `gt` = the bundled sample's
 // scene_gt.json).
@@ -52,7 +52,7 @@ const state = {
   estimating: false,
   pendingEstimate: false,
   backendPref: 'auto', // what the next estimator asks for: ?backend=, then the switch
-  threads: 1, // the CPU backend's threads: ?threads=auto|N
+  threads: 'auto', // the CPU backend's threads: ?threads=auto|N
   toggles: { shaded: true, wireframe: false, axes: true, box: false, masks: false },
 };
 
@@ -813,7 +813,7 @@ async function main() {
   const backend = params.get('backend') ?? 'auto';
   state.backendPref = ['auto', 'webgpu', 'cpu'].includes(backend) ? backend : 'auto';
   const threads = params.get('threads');
-  state.threads = threads === 'auto' ? 'auto' : Number.isInteger(Number(threads)) && Number(threads) >= 1 ? Number(threads) : 1;
+  state.threads = threads !== null && Number.isInteger(Number(threads)) && Number(threads) >= 1 ? Number(threads) : 'auto';
   const source = url ? { kind: 'url', url: new URL(url, location.href).href, name: decodeURIComponent(url.split('/').pop() || url) } : { kind: 'default' };
   await loadModel(source);
 }
