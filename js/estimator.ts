@@ -167,7 +167,17 @@ export class MaskedFusion {
     const worker = options.worker === true;
     const { threads, noWebGpu } = await resolveThreads(options.threads, worker, backend);
     const wasmUrl = threads > 1 ? resolveWasmUrl(options.wasmThreadsUrl, true) : resolveWasmUrl(options.wasmUrl);
-    const runtime = startRuntime(worker, threads, wasmUrl, reporter(options.onProgress, 'compile'));
+    const compile = reporter(options.onProgress, 'compile');
+    let runtime = startRuntime(worker, threads, wasmUrl, compile);
+    if (threads > 1 && (options.threads === undefined || options.threads === 'auto')) {
+      // 'auto' never fails where one thread works: a threaded module that does not load or start
+      // (not deployed, no room for its shared memory, nested workers refused) gives way to the
+      // single-threaded build. An explicit count rejects instead.
+      runtime = runtime.catch((e: unknown) => {
+        console.warn(`maskedfusion: threads 'auto' runs 1 thread, the threaded build did not start: ${e instanceof Error ? e.message : String(e)}`);
+        return startRuntime(worker, 1, resolveWasmUrl(options.wasmUrl), compile);
+      });
+    }
     const model = loadModel(options.model, options.cache === true, reporter(options.onProgress, 'download'));
     let rt: Awaited<typeof runtime>;
     let m: Awaited<typeof model>;

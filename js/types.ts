@@ -62,7 +62,9 @@ export interface CreateOptions {
    * than 1 rejects with `INVALID_ARGUMENT` without `worker: true` and with `BACKEND_UNAVAILABLE`
    * on a page that is not isolated. More than 1 loads the threaded build
    * (`wasm-threads/maskedfusion_bg.wasm`, see `wasmThreadsUrl`) in the worker, which becomes one
-   * of the threads, and starts a nested worker for each other one. Read the result back from {@link MaskedFusion.threads}. Threads are the CPU
+   * of the threads, and starts a nested worker for each other one. Read the result back from {@link MaskedFusion.threads}. Where the threaded
+   * build does not start (not deployed, no room for its shared memory, nested workers refused),
+   * `'auto'` runs 1 thread (with a console warning) and a count rejects. Threads are the CPU
    * backend's: the threaded build has no WebGPU, so `backend: 'webgpu'` runs 1 thread (a number
    * above 1 rejects with `INVALID_ARGUMENT`) and `backend: 'auto'` runs 1 where the page has a
    * WebGPU adapter, which it then uses.

@@ -107,9 +107,22 @@ describe('on a cross-origin isolated page', () => {
     for (const [name, err] of Object.entries(r)) assertError(err, 'INVALID_ARGUMENT', name);
   });
 
-  test('a missing threaded module rejects with NETWORK', async () => {
-    const err = await h.run(() => T.errorOf(MF.MaskedFusion.create({ model: T.MODEL_URL, backend: 'cpu', worker: true, threads: 2, wasmThreadsUrl: '/pkg/wasm-threads/missing.wasm' })));
-    assertError(err, 'NETWORK', 'missing wasmThreadsUrl');
+  test("a missing threaded module: threads: 2 rejects with NETWORK, 'auto' runs 1 thread", async () => {
+    const r = await h.run(async () => {
+      const missing = '/pkg/wasm-threads/missing.wasm';
+      const err = await T.errorOf(MF.MaskedFusion.create({ model: T.MODEL_URL, backend: 'cpu', worker: true, threads: 2, wasmThreadsUrl: missing }));
+      const est = await MF.MaskedFusion.create({ model: T.MODEL_URL, backend: 'cpu', worker: true, wasmThreadsUrl: missing });
+      const c = await T.canonical([5]);
+      const res = await est.estimatePoses(c.rgb, c.depth, c.intrinsics, { masks: c.masks });
+      const out = { err, threads: est.threads, backend: est.backend, objects: res.objects.length };
+      await est.dispose();
+      return out;
+    });
+    assertError(r.err, 'NETWORK', 'missing wasmThreadsUrl');
+    assert.equal(r.threads, 1);
+    assert.equal(r.backend, 'cpu');
+    assert.equal(r.objects, 1);
+    assert.ok(h.console.some((l) => l.includes("threads 'auto' runs 1 thread")), 'the fallback is reported on the console');
   });
 });
 
