@@ -3,8 +3,8 @@
 // reference presets, on the wasm CPU backend (in the page: one thread; in a worker of the
 // cross-origin isolated test page: the threaded build) and on WebGPU, in headless Chromium.
 //   npm run bench:web [-- --runs N] [-- --no-webgpu] [-- --no-reference] [-- --threads N|auto] [-- --no-threads]
-// Writes one JSON line per configuration. WebGPU here is SwiftShader (a software adapter): its
-// figures say nothing about a real GPU.
+// Writes one JSON line per configuration (medians; the configurations take turns on each frame).
+// WebGPU here is SwiftShader (a software adapter): its figures say nothing about a real GPU.
 import { execFileSync } from 'node:child_process';
 import { existsSync } from 'node:fs';
 import { homedir } from 'node:os';
@@ -31,32 +31,37 @@ for (const preset of presets) {
 const h = await openHarness({ isolated: true });
 try {
   for (const preset of presets) {
-    for (const config of configs) {
-      const r = await h.run(
-        async ({ preset, config, runs }) => {
-          const est = await MF.MaskedFusion.create({ model: `/models/bench-${preset}.mfb`, ...config });
-          const out = {};
-          for (const [name, ids, masks] of [['3 objects, caller masks', [5, 8, 9], true], ['SegNet', [], false]]) {
-            const c = await T.canonical(ids);
-            const options = masks ? { masks: c.masks, refineIterations: 2 } : { refineIterations: 2 };
-            await est.estimatePoses(c.rgb, c.depth, c.intrinsics, options); // warm-up
-            const samples = [];
-            for (let i = 0; i < runs; i++) {
+    // Every configuration's estimator is loaded first, then they take turns on each frame: this
+    // machine's throughput drifts by tens of percent within minutes, so only interleaved runs compare.
+    const rows = await h.run(
+      async ({ preset, configs, runs }) => {
+        const ests = [];
+        for (const config of configs) ests.push(await MF.MaskedFusion.create({ model: `/models/bench-${preset}.mfb`, ...config }));
+        const out = ests.map((est) => ({ preset, backend: est.backend, worker: est.inWorker, threads: est.threads }));
+        for (const [name, ids, masks] of [['3 objects, caller masks', [5, 8, 9], true], ['SegNet', [], false]]) {
+          const c = await T.canonical(ids);
+          const options = masks ? { masks: c.masks, refineIterations: 2 } : { refineIterations: 2 };
+          for (const est of ests) await est.estimatePoses(c.rgb, c.depth, c.intrinsics, options); // warm-up
+          const samples = ests.map(() => []);
+          for (let i = 0; i < runs; i++) {
+            for (const [k, est] of ests.entries()) {
               const t0 = performance.now();
               const res = await est.estimatePoses(c.rgb, c.depth, c.intrinsics, options);
-              const sum = (k) => res.objects.reduce((a, o) => a + o.timings[k], 0);
-              samples.push({ wall: performance.now() - t0, total: res.totalMs, segmentation: res.segmentationMs, preprocess: sum('preprocessMs'), posenet: sum('posenetMs'), refine: sum('refineMs'), objects: res.objects.length });
+              const sum = (f) => res.objects.reduce((a, o) => a + o.timings[f], 0);
+              samples[k].push({ wall: performance.now() - t0, total: res.totalMs, segmentation: res.segmentationMs, preprocess: sum('preprocessMs'), posenet: sum('posenetMs'), refine: sum('refineMs'), objects: res.objects.length });
             }
-            samples.sort((a, b) => a.wall - b.wall);
-            out[name] = samples[Math.floor(samples.length / 2)];
           }
-          await est.dispose();
-          return { preset, backend: est.backend, worker: est.inWorker, threads: est.threads, ...out };
-        },
-        { preset, config, runs },
-      );
-      console.log(JSON.stringify(r));
-    }
+          for (const [k, s] of samples.entries()) {
+            s.sort((a, b) => a.wall - b.wall);
+            out[k][name] = s[Math.floor(s.length / 2)];
+          }
+        }
+        for (const est of ests) await est.dispose();
+        return out;
+      },
+      { preset, configs, runs },
+    );
+    for (const r of rows) console.log(JSON.stringify(r));
   }
 } finally {
   await h.close();
