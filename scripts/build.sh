@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Builds the npm package into pkg/: the wasm32 library through wasm-bindgen, single-threaded
 # (pkg/wasm/) and threaded (pkg/wasm-threads/, a nightly build with shared memory), then the
-# TypeScript SDK (js/ → pkg/). `--release` also shrinks the wasm with wasm-opt -Oz (35 → 18.6 MB,
-# gzip 5.6 → 4.7 MB; about 4 minutes on 2 idle cores); without it the wasm is the plain release build.
+# TypeScript SDK (js/ → pkg/). `--release` also shrinks the single-threaded wasm with wasm-opt -Oz
+# (about 2–4 minutes on 2 cores); without it the wasm is the plain release build.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export PATH="$HOME/.cargo/bin:$PATH"
@@ -34,9 +34,10 @@ if [ "$optimize" = 1 ]; then
   features=(--enable-simd --enable-bulk-memory --enable-nontrapping-float-to-int --enable-sign-ext
     --enable-mutable-globals --enable-multivalue --enable-reference-types)
   wasm-opt -Oz "${features[@]}" -o "$tmp/maskedfusion.wasm" "$wasm"
-  wasm-opt -Oz "${features[@]}" --enable-threads -o "$tmp/maskedfusion-threads.wasm" "$wasm_threads"
   wasm="$tmp/maskedfusion.wasm"
-  wasm_threads="$tmp/maskedfusion-threads.wasm"
+  # The threaded module stays as rustc wrote it: after this wasm-opt (v108, --enable-threads)
+  # wasm-bindgen fails ("failed to find `0` in function table"), and optimised after wasm-bindgen
+  # the module no longer starts its pool (tried: 23.5 -> 18.6 MB, then the pool did not start).
 fi
 rm -rf pkg
 wasm-bindgen --target web --out-name maskedfusion --out-dir pkg/wasm "$wasm"
