@@ -26,11 +26,11 @@ threads_target="$CARGO_TARGET_DIR/wasm-threads"
 CARGO_TARGET_DIR="$threads_target" CARGO_TARGET_WASM32_UNKNOWN_UNKNOWN_RUSTFLAGS="$MF_THREADS_RUSTFLAGS" \
   cargo "+$MF_NIGHTLY" build --release --target wasm32-unknown-unknown --lib --features threads -Z build-std=panic_abort,std
 wasm_threads="$threads_target/wasm32-unknown-unknown/release/maskedfusion.wasm"
-tmp=$(mktemp -d)
-trap 'rm -rf "$tmp"' EXIT
 if [ "$optimize" = 1 ]; then
   # Before wasm-bindgen, not after: Debian's binaryen (v108) breaks the externref table that
   # wasm-bindgen adds (instantiation then fails in Table.set). v108 also needs the features spelled out.
+  tmp=$(mktemp -d)
+  trap 'rm -rf "$tmp"' EXIT
   features=(--enable-simd --enable-bulk-memory --enable-nontrapping-float-to-int --enable-sign-ext
     --enable-mutable-globals --enable-multivalue --enable-reference-types)
   wasm-opt -Oz "${features[@]}" -o "$tmp/maskedfusion.wasm" "$wasm"
@@ -41,8 +41,6 @@ if [ "$optimize" = 1 ]; then
 fi
 rm -rf pkg
 wasm-bindgen --target web --out-name maskedfusion --out-dir pkg/wasm "$wasm"
-# wasm-bindgen names its output after the input file.
-cp "$wasm_threads" "$tmp/maskedfusion.wasm.threads" && mkdir -p "$tmp/threads" && mv "$tmp/maskedfusion.wasm.threads" "$tmp/threads/maskedfusion.wasm"
-wasm-bindgen --target web --out-name maskedfusion --out-dir pkg/wasm-threads "$tmp/threads/maskedfusion.wasm"
+wasm-bindgen --target web --out-name maskedfusion --out-dir pkg/wasm-threads "$wasm_threads"
 npx tsc -p js/tsconfig.json
 node scripts/check-pkg.mjs

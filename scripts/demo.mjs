@@ -37,7 +37,7 @@ const TYPES = {
  * Sent with every response: they make the page cross-origin isolated, so that the SDK's CPU
  * backend can run on several threads (shared memory). Everything the page loads is same-origin.
  */
-const ISOLATION = { 'Cross-Origin-Opener-Policy': 'same-origin', 'Cross-Origin-Embedder-Policy': 'require-corp' };
+export const ISOLATION_HEADERS = { 'Cross-Origin-Opener-Policy': 'same-origin', 'Cross-Origin-Embedder-Policy': 'require-corp' };
 
 /** The default mounts, URL prefix → folder. */
 export function defaultMounts() {
@@ -115,7 +115,7 @@ export async function startDemoServer({ port = 8080, host = '127.0.0.1', mounts 
     const url = new URL(req.url ?? '/', 'http://localhost');
     log.push({ method: req.method, path: url.pathname, range: req.headers.range });
     const send = (status, body, type = 'text/plain; charset=utf-8', extra = {}) => {
-      res.writeHead(status, { 'Content-Type': type, 'Content-Length': Buffer.byteLength(body), 'Cache-Control': 'no-cache', ...ISOLATION, ...extra });
+      res.writeHead(status, { 'Content-Type': type, 'Content-Length': Buffer.byteLength(body), 'Cache-Control': 'no-cache', ...ISOLATION_HEADERS, ...extra });
       res.end(req.method === 'HEAD' ? undefined : body);
     };
     if (req.method !== 'GET' && req.method !== 'HEAD') return send(405, 'GET or HEAD only', undefined, { Allow: 'GET, HEAD' });
@@ -139,7 +139,7 @@ export async function startDemoServer({ port = 8080, host = '127.0.0.1', mounts 
     }
     if (!st.isFile()) return send(404, 'not found');
     const type = TYPES[extname(file).toLowerCase()] ?? 'application/octet-stream';
-    const headers = { 'Content-Type': type, 'Accept-Ranges': 'bytes', 'Cache-Control': 'no-cache', 'Last-Modified': st.mtime.toUTCString(), ...ISOLATION };
+    const headers = { 'Content-Type': type, 'Accept-Ranges': 'bytes', 'Cache-Control': 'no-cache', 'Last-Modified': st.mtime.toUTCString(), ...ISOLATION_HEADERS };
     const range = req.headers.range ? parseRange(req.headers.range, st.size) : null;
     if (range === 'unsatisfiable') return send(416, 'range not satisfiable', undefined, { 'Content-Range': `bytes */${st.size}` });
     if (range) {
@@ -193,7 +193,7 @@ async function cli(argv) {
   }
   const server = await startDemoServer({ port, quiet: false });
   console.log(`demo: serving the MaskedFusion demo on ${server.origin}/`);
-  console.log(`demo: no trained model ships yet; open ${server.origin}/?model=URL-of-a.mfb or drop a .mfb bundle on the page`);
+  console.log(`demo: the page runs the embedded default model (models/default.mfb); open ${server.origin}/?model=URL-of-a.mfb or drop a .mfb bundle on the page for another`);
   for (const sig of ['SIGINT', 'SIGTERM']) process.on(sig, () => server.close().then(() => process.exit(0)));
 }
 

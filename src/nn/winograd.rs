@@ -473,38 +473,32 @@ const PARALLEL_MIN_WORK: usize = if cfg!(target_arch = "wasm32") { 1 << 21 } els
 /// Runs `f(i)` for `i in 0..n`, on rayon's pool natively and in the threaded wasm build when the
 /// loop's `work` (about its multiply-adds) is worth it.
 fn for_each(n: usize, work: usize, f: &(dyn Fn(usize) + Sync)) {
-    if work < PARALLEL_MIN_WORK {
-        return (0..n).for_each(f);
+    if work >= PARALLEL_MIN_WORK {
+        #[cfg(any(not(target_arch = "wasm32"), feature = "threads"))]
+        {
+            use rayon::prelude::*;
+            return (0..n).into_par_iter().for_each(f);
+        }
     }
-    #[cfg(any(not(target_arch = "wasm32"), feature = "threads"))]
-    {
-        use rayon::prelude::*;
-        (0..n).into_par_iter().for_each(f);
-    }
-    #[cfg(all(target_arch = "wasm32", not(feature = "threads")))]
-    (0..n).for_each(f);
+    (0..n).for_each(f)
 }
 
-/// Runs `f(i, scratch)` for `i in 0..n` in chunks, each chunk with its own scratch buffer.
+/// Runs `f(i, scratch)` for `i in 0..n`, in parallel chunks (each with its own scratch buffer)
+/// when [`for_each`] would run in parallel.
 fn for_each_chunk<F: Fn(usize, &mut [f32]) + Sync>(n: usize, scratch_len: usize, work: usize, f: &F) {
-    if work < PARALLEL_MIN_WORK {
-        let mut scratch = vec![0.0f32; scratch_len];
-        return run_range(f, 0..n, &mut scratch);
+    if work >= PARALLEL_MIN_WORK {
+        #[cfg(any(not(target_arch = "wasm32"), feature = "threads"))]
+        {
+            use rayon::prelude::*;
+            let chunk = n.div_ceil(4 * rayon::current_num_threads().max(1)).max(1);
+            return (0..n.div_ceil(chunk)).into_par_iter().for_each(|c| {
+                let mut scratch = vec![0.0f32; scratch_len];
+                run_range(f, c * chunk..((c + 1) * chunk).min(n), &mut scratch);
+            });
+        }
     }
-    #[cfg(any(not(target_arch = "wasm32"), feature = "threads"))]
-    {
-        use rayon::prelude::*;
-        let chunk = n.div_ceil(4 * rayon::current_num_threads().max(1)).max(1);
-        (0..n.div_ceil(chunk)).into_par_iter().for_each(|c| {
-            let mut scratch = vec![0.0f32; scratch_len];
-            run_range(f, c * chunk..((c + 1) * chunk).min(n), &mut scratch);
-        });
-    }
-    #[cfg(all(target_arch = "wasm32", not(feature = "threads")))]
-    {
-        let mut scratch = vec![0.0f32; scratch_len];
-        run_range(f, 0..n, &mut scratch);
-    }
+    let mut scratch = vec![0.0f32; scratch_len];
+    run_range(f, 0..n, &mut scratch);
 }
 
 /// `f(i, scratch)` over `range`, compiled for the widest vector unit the CPU has (the crate is

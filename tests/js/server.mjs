@@ -3,6 +3,7 @@
 import { createReadStream, statSync } from 'node:fs';
 import { createServer } from 'node:http';
 import { extname, join, normalize, resolve, sep } from 'node:path';
+import { ISOLATION_HEADERS } from '../../scripts/demo.mjs';
 
 const TYPES = {
   '.html': 'text/html; charset=utf-8',
@@ -14,13 +15,11 @@ const TYPES = {
   '.map': 'application/json',
 };
 
-/** The headers that make a page cross-origin isolated (shared memory, the SDK's threads). */
-export const ISOLATION_HEADERS = { 'Cross-Origin-Opener-Policy': 'same-origin', 'Cross-Origin-Embedder-Policy': 'require-corp' };
 
 /**
  * Serves `mounts` ({ '/prefix/': '/abs/folder' }) and `routes` ({ '/path': () => Buffer }) on
  * 127.0.0.1. Shuts itself down after `idleMs` without requests (a forgotten server never lingers).
- * `isolated` adds {@link ISOLATION_HEADERS} to every response.
+ * `isolated` adds the demo server's COOP/COEP headers (`ISOLATION_HEADERS`) to every response.
  */
 export async function startServer({ mounts, routes = {}, idleMs = 15 * 60_000, isolated = false }) {
   const extra = isolated ? ISOLATION_HEADERS : {};
