@@ -1,5 +1,5 @@
 //! Forward-pass timings of the reference networks on the CPU backends (a benchmark, not a test):
-//! `cargo bench --bench networks [-- ndarray|flex|flex-burn-conv] [--runs N] [--lite-only] [--crop HxW] [--seg HxW]`.
+//! `cargo bench --bench networks [-- ndarray|flex|flex-burn-conv] [--runs N] [--lite-only] [--no-segnet] [--crop HxW] [--seg HxW]`.
 //! Same passes as the reference's `timings.json` (PyTorch 2.15 CPU, 2 threads): MaskedFusion
 //! PoseNet on a 120×160 crop, the full estimate (PoseNet + 4 refiner iterations), SegNet on
 //! 480×640; plus the lite preset, which the browser runs. `--crop` / `--seg` change the PoseNet
@@ -35,9 +35,8 @@ fn time(runs: usize, mut f: impl FnMut()) -> f64 {
     }).collect())
 }
 
-fn bench(preset: &str, config: &NetConfig, backend: &str, device: &Device, runs: usize, crop: [usize; 2], seg: [usize; 2]) {
+fn bench(preset: &str, config: &NetConfig, backend: &str, device: &Device, runs: usize, crop: [usize; 2], seg: Option<[usize; 2]>) {
     let [h, w] = crop;
-    let [sh, sw] = seg;
     let n = config.posenet.num_points;
     let posenet = PoseNet::new(&config.posenet, device).unwrap();
     let refiner = PoseRefineNet::new(&config.refiner, device).unwrap();
@@ -66,13 +65,19 @@ fn bench(preset: &str, config: &NetConfig, backend: &str, device: &Device, runs:
         let refinement = Some(Refinement { refiner: &refiner, iterations: 4 });
         winograd::with_cache(&cache, || estimate(&posenet, refinement, &input()).unwrap());
     });
-    let seg_in: Vec<f32> = (0..3 * sh * sw).map(|i| ((i * 13) % 255) as f32 - 100.0).collect();
-    let seg_ms = time(runs.min(3), || {
-        let x = image_tensor(seg_in.clone(), 3, sh, sw, device).unwrap();
-        let _ = winograd::with_cache(&cache, || SegNet::labels(segnet.forward(x).unwrap()).into_data());
-    });
+    let segnet_json = match seg {
+        Some([sh, sw]) => {
+            let seg_in: Vec<f32> = (0..3 * sh * sw).map(|i| ((i * 13) % 255) as f32 - 100.0).collect();
+            let seg_ms = time(runs.min(3), || {
+                let x = image_tensor(seg_in.clone(), 3, sh, sw, device).unwrap();
+                let _ = winograd::with_cache(&cache, || SegNet::labels(segnet.forward(x).unwrap()).into_data());
+            });
+            format!(",\"segnet_{sh}x{sw}_ms\":{seg_ms:.1}")
+        }
+        None => String::new(),
+    };
     println!(
-        "{{\"preset\":\"{preset}\",\"backend\":\"{backend}\",\"posenet_{h}x{w}_ms\":{posenet_ms:.1},\"full_estimate_ms\":{full_ms:.1},\"segnet_{sh}x{sw}_ms\":{seg_ms:.1}}}"
+        "{{\"preset\":\"{preset}\",\"backend\":\"{backend}\",\"posenet_{h}x{w}_ms\":{posenet_ms:.1},\"full_estimate_ms\":{full_ms:.1}{segnet_json}}}"
     );
 }
 
@@ -93,6 +98,7 @@ fn main() {
         }
     };
     let (crop, seg) = (size("--crop", [120, 160]), size("--seg", [480, 640]));
+    let seg = (!args.iter().any(|a| a == "--no-segnet")).then_some(seg);
     #[allow(deprecated)]
     let backends = [
         ("flex", Device::flex(), winograd::Mode::Auto),

@@ -88,13 +88,15 @@ impl PointFusion {
         x.mean_dim(2)
     }
 
-    /// PoseNet: `points [b, 3, n]`, `embedding [b, e, n]` → `[b, fused, n]`.
-    pub fn per_point(&self, points: Tensor<3>, embedding: Tensor<3>) -> Tensor<3> {
-        let [_, _, n] = points.dims();
+    /// PoseNet: `points [b, 3, n]`, `embedding [b, e, n]` → the fused features
+    /// `[pointfeat_1, pointfeat_2, global]` in two parts: the per-point `[pointfeat_1,
+    /// pointfeat_2]` (`[b, first + second, n]`) and the global vector `[b, global, 1]` that the
+    /// reference repeats at every point. The layer after it takes them apart
+    /// ([`pointwise_blocks`](super::ops::pointwise_blocks)), so the repeated block is never built.
+    pub fn per_point(&self, points: Tensor<3>, embedding: Tensor<3>) -> (Tensor<3>, Tensor<3>) {
         let Levels { first, second } = self.levels(points, embedding);
         let global = self.global(second.clone());
-        let [b, c, _] = global.dims();
-        Tensor::cat(vec![first, second, global.expand([b, c, n])], 1)
+        (Tensor::cat(vec![first, second], 1), global)
     }
 
     /// Refiner: `points [b, 3, n]`, `embedding [b, e, n]` → the averaged global vector `[b, global]`.

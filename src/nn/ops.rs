@@ -232,6 +232,76 @@ pub fn pointwise(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {
     }
 }
 
+/// One block of consecutive input channels of a 1×1 `Conv1d`, for [`pointwise_blocks`].
+#[derive(Debug, Clone)]
+pub enum Channels {
+    /// Values per point, `[b, width, n]`.
+    PerPoint(Tensor<3>),
+    /// The same values at every point, `[b, width, 1]` (the reference repeats them `n` times).
+    Shared(Tensor<3>),
+}
+
+/// `pointwise(conv, x)` for `x` the concatenation of `blocks` along the channels, with each
+/// `Shared` block repeated at every point, computed without `x`: each block's slice of the
+/// weight multiplies that block alone, and a shared block's product, one column, is added to
+/// every point with the bias. In the reference PoseNet the 1024 global channels are shared, so
+/// MaskedFusion's `test` layer costs 0.3 GMAC instead of 1.0 per 500 points (the same values up
+/// to float summation order). Blocks whose widths do not add up to the layer's input fall back
+/// to the concatenation.
+pub fn pointwise_blocks(conv: &Conv1d, blocks: Vec<Channels>) -> Tensor<3> {
+    let weight = conv.weight.val();
+    let [out, input, kernel] = weight.dims();
+    let width = |block: &Channels| match block {
+        Channels::PerPoint(t) | Channels::Shared(t) => t.dims()[1],
+    };
+    let per_point = blocks.iter().find_map(|block| match block {
+        Channels::PerPoint(t) => Some(t.dims()),
+        Channels::Shared(_) => None,
+    });
+    let total: usize = blocks.iter().map(width).sum();
+    let (Some([b, _, n]), true) = (per_point, kernel == 1 && conv.stride == 1 && conv.groups == 1 && total == input) else {
+        let n = per_point.map_or(1, |[_, _, n]| n);
+        let parts = blocks
+            .into_iter()
+            .map(|block| match block {
+                Channels::PerPoint(t) => t,
+                Channels::Shared(t) => {
+                    let [b, c, _] = t.dims();
+                    t.expand([b, c, n])
+                }
+            })
+            .collect();
+        return pointwise(conv, Tensor::cat(parts, 1));
+    };
+    let weight = weight.reshape([1, out, input]);
+    let (mut offset, mut points, mut shared) = (0, None::<Tensor<3>>, None::<Tensor<3>>);
+    for block in blocks {
+        let w = width(&block);
+        let slice = weight.clone().narrow(2, offset, w);
+        offset += w;
+        let (sum, t) = match block {
+            Channels::PerPoint(t) => (&mut points, t),
+            Channels::Shared(t) => (&mut shared, t),
+        };
+        let product = slice.matmul(t);
+        *sum = Some(match sum.take() {
+            Some(acc) => acc + product,
+            None => product,
+        });
+    }
+    let shared = match (&conv.bias, shared) {
+        (Some(bias), Some(s)) => Some(s + bias.val().reshape([1, out, 1])),
+        (Some(bias), None) => Some(bias.val().reshape([1, out, 1])),
+        (None, s) => s,
+    };
+    // `points` is set: the fallback above took every case without a per-point block.
+    let points = points.unwrap_or_else(|| Tensor::zeros([b, out, n], &conv.weight.device()));
+    match shared {
+        Some(s) => points + s,
+        None => points,
+    }
+}
+
 /// Nearest ×2 upsampling by repetition (each value fills its 2×2 block).
 fn repeat2x2<K: burn::tensor::kind::Basic>(x: Tensor<4, K>) -> Tensor<4, K> {
     let [b, c, h, w] = x.dims();
@@ -310,10 +380,10 @@ fn winograd_plan(conv: &Conv2d, x: &Tensor<4>, max: crate::nn::winograd::Tile) -
     if shape[1] != c {
         return None;
     }
-    geometry.output_size(shape[2], shape[3])?;
+    let output = geometry.output_size(shape[2], shape[3])?;
     let tile = match mode {
         winograd::Mode::Always(tile) => tile,
-        _ => winograd::choose(c, k, conv.dilation, max)?,
+        _ => winograd::choose(c, k, conv.dilation, output, max)?,
     };
     let make = || {
         let w = conv.weight.val().into_data().try_into_vec::<f32>().ok()?;
@@ -402,7 +472,7 @@ mod tests {
                 assert!(worst < 1e-4, "c {c} k {k} d {d}: {worst}");
             }
             let expect_cached =
-                winograd::choose(c, k, [d, d], winograd::Tile::F4).is_some();
+                winograd::choose(c, k, [d, d], [h, w], winograd::Tile::F4).is_some();
             assert_eq!(
                 cache.len(),
                 usize::from(expect_cached),
@@ -490,6 +560,34 @@ mod tests {
             assert_eq!(host.len(), 2 * 3 * oh * ow);
             let worst = host.iter().zip(&matrix).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
             assert!(worst < 1e-6, "{h}x{w} -> {oh}x{ow} (align {a}): {worst}");
+        }
+    }
+
+    /// A layer over per-point and shared blocks equals the layer over their concatenation with
+    /// the shared blocks repeated at every point, wherever the shared block sits.
+    #[test]
+    fn pointwise_blocks_equal_the_repeated_concatenation() {
+        use burn::nn::conv::Conv1dConfig;
+        use burn::tensor::Distribution::Uniform;
+        let device = Device::flex();
+        let (b, n) = (2, 7);
+        let a = Tensor::<3>::random([b, 5, n], Uniform(-1.0, 1.0), &device);
+        let g = Tensor::<3>::random([b, 6, 1], Uniform(-1.0, 1.0), &device);
+        let m = Tensor::<3>::random([b, 3, n], Uniform(-1.0, 1.0), &device);
+        for bias in [true, false] {
+            let conv = Conv1dConfig::new(14, 9, 1).with_bias(bias).init(&device);
+            let want = pointwise(&conv, Tensor::cat(vec![a.clone(), g.clone().expand([b, 6, n]), m.clone()], 1));
+            let blocks = vec![Channels::PerPoint(a.clone()), Channels::Shared(g.clone()), Channels::PerPoint(m.clone())];
+            let got = pointwise_blocks(&conv, blocks);
+            assert_eq!(got.dims(), [b, 9, n]);
+            let worst: f32 = (got - want.clone()).abs().max().into_scalar();
+            assert!(worst < 1e-5, "blocks differ from the concatenation by {worst} (bias {bias})");
+            // A shared block first.
+            let conv = Conv1dConfig::new(11, 4, 1).with_bias(bias).init(&device);
+            let want = pointwise(&conv, Tensor::cat(vec![g.clone().expand([b, 6, n]), a.clone()], 1));
+            let got = pointwise_blocks(&conv, vec![Channels::Shared(g.clone()), Channels::PerPoint(a.clone())]);
+            let worst: f32 = (got - want).abs().max().into_scalar();
+            assert!(worst < 1e-5, "shared-first blocks differ by {worst}");
         }
     }
 

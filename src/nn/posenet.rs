@@ -12,7 +12,7 @@
 
 use super::config::{MaskEncoder, PoseNetConfig};
 use super::fusion::{GlobalInput, PointFusion, conv1x1};
-use super::ops::pointwise;
+use super::ops::{Channels, pointwise, pointwise_blocks};
 use super::psp::PspNet;
 use super::reference::select_object;
 use crate::error::{Error, Result};
@@ -51,8 +51,10 @@ impl Head {
         }
     }
 
-    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let x = relu(pointwise(&self.conv1, x));
+    /// The head on the concatenation of `blocks` (`[b, in, n]` → `[b, out, n]`, see
+    /// [`pointwise_blocks`]).
+    fn forward_blocks(&self, blocks: Vec<Channels>) -> Tensor<3> {
+        let x = relu(pointwise_blocks(&self.conv1, blocks));
         let x = relu(pointwise(&self.conv2, x));
         let x = relu(pointwise(&self.conv3, x));
         pointwise(&self.conv4, x)
@@ -202,15 +204,21 @@ impl PoseNet {
             (Some(mask), Some(mask_cnn)) => (self.cnn.forward_at(image, choose.clone()), Some(mask_cnn.forward_at(mask, choose))),
             (None, _) => (self.cnn.forward_at(image, choose), None),
         };
-        let fused = self.feat.per_point(points.swap_dims(1, 2), embedding.clone());
+        // The fused features [pointfeat_1, pointfeat_2, global] repeat the global vector at every
+        // point; the next layer (`test`, or the heads' first layer in DenseFusion) takes it as
+        // one column (`pointwise_blocks`).
+        let (local, global) = self.feat.per_point(points.swap_dims(1, 2), embedding.clone());
         let fused = match (mask_embedding, &self.test) {
-            (Some(mask_embedding), Some(test)) => relu(pointwise(test, Tensor::cat(vec![fused, mask_embedding], 1))),
-            _ => fused,
+            (Some(mask_embedding), Some(test)) => vec![Channels::PerPoint(relu(pointwise_blocks(
+                test,
+                vec![Channels::PerPoint(local), Channels::Shared(global), Channels::PerPoint(mask_embedding)],
+            )))],
+            _ => vec![Channels::PerPoint(local), Channels::Shared(global)],
         };
 
-        let rotation = self.r.forward(fused.clone());
-        let translation = self.t.forward(fused.clone());
-        let confidence = sigmoid(self.c.forward(fused));
+        let rotation = self.r.forward_blocks(fused.clone());
+        let translation = self.t.forward_blocks(fused.clone());
+        let confidence = sigmoid(self.c.forward_blocks(fused));
         Ok(PoseNetOutput {
             rotation: select_object(rotation, obj.clone(), 4).swap_dims(1, 2),
             translation: select_object(translation, obj.clone(), 3).swap_dims(1, 2),

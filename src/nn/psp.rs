@@ -37,19 +37,33 @@ impl PyramidPooling {
         Self { stages, bottleneck, sizes: sizes.to_vec() }
     }
 
+    /// `relu(bottleneck(cat([up(stage₁(pool₁ x)), …, x])))`, computed without the concatenation:
+    /// the bottleneck is a 1×1 conv and bilinear upsampling acts on each channel plane alone, so
+    /// the two commute. Each pyramid level's slice of the bottleneck weight is applied to the
+    /// pooled `s×s` map (1 to 36 pixels) and only that bottleneck-width result is upsampled; the
+    /// full-resolution product is the features' slice alone. For the reference widths at 15×20
+    /// that is 0.2 GMAC instead of 0.8 per crop (the same function, up to float summation order).
     pub fn forward(&self, features: Tensor<4>) -> Tensor<4> {
-        let [_, _, h, w] = features.dims();
-        let mut priors: Vec<Tensor<4>> = self
-            .stages
-            .iter()
-            .zip(&self.sizes)
-            .map(|(conv, &size)| {
-                let pooled = conv.forward(adaptive_avg_pool(features.clone(), [size, size]));
-                resize_bilinear(pooled, [h, w], false)
-            })
-            .collect();
-        priors.push(features);
-        relu(self.bottleneck.forward(Tensor::cat(priors, 1)))
+        let [b, c, h, w] = features.dims();
+        let weight = self.bottleneck.weight.val();
+        let [out, input, _, _] = weight.dims();
+        let weight = weight.reshape([1, out, input]);
+        let slice = |level: usize| weight.clone().narrow(2, level * c, c);
+        let levels = self.sizes.len();
+        let mut y = slice(levels).matmul(features.clone().reshape([b, c, h * w]));
+        for (level, (conv, &size)) in self.stages.iter().zip(&self.sizes).enumerate() {
+            let pooled = conv.forward(adaptive_avg_pool(features.clone(), [size, size]));
+            let mixed = slice(level).matmul(pooled.reshape([b, c, size * size]));
+            y = match size {
+                // Upsampling a 1×1 map repeats its value.
+                1 => y + mixed,
+                _ => y + resize_bilinear(mixed.reshape([b, out, size, size]), [h, w], false).reshape([b, out, h * w]),
+            };
+        }
+        if let Some(bias) = &self.bottleneck.bias {
+            y = y + bias.val().reshape([1, out, 1]);
+        }
+        relu(y).reshape([b, out, h, w])
     }
 }
 
@@ -160,6 +174,29 @@ fn conv_rows(conv: &Conv2d, rows: Tensor<2>) -> Tensor<2> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The pyramid's commuted form equals the reference's: upsample each level, concatenate with
+    /// the features, then the 1×1 bottleneck (here with its bias) and ReLU.
+    #[test]
+    fn pyramid_equals_concatenate_then_bottleneck() {
+        let device = Device::flex();
+        let (c, out) = (24, 40);
+        let psp = PyramidPooling::new(c, out, &[1, 2, 3, 6], &device);
+        let x = Tensor::<4>::random([2, c, 15, 20], burn::tensor::Distribution::Uniform(-1.0, 1.0), &device);
+        let mut priors: Vec<Tensor<4>> = psp
+            .stages
+            .iter()
+            .zip(&psp.sizes)
+            .map(|(conv, &size)| resize_bilinear(conv.forward(adaptive_avg_pool(x.clone(), [size, size])), [15, 20], false))
+            .collect();
+        priors.push(x.clone());
+        let want = relu(psp.bottleneck.forward(Tensor::cat(priors, 1)));
+        let got = psp.forward(x);
+        assert_eq!(got.dims(), [2, out, 15, 20]);
+        let scale: f32 = want.clone().abs().max().into_scalar();
+        let worst: f32 = (got - want).abs().max().into_scalar();
+        assert!(scale > 0.1 && worst < 1e-5 * scale, "commuted pyramid differs by {worst} (scale {scale})");
+    }
 
     /// `forward_at` equals the full map gathered at `choose`, border pixels included.
     #[test]

@@ -642,23 +642,36 @@ impl Drop for ModeGuard {
     }
 }
 
-/// The tile size [`Mode::Auto`] picks for `channels → outputs` at `dilation`, or `None` for
-/// burn-flex's own convolution. Measured per layer (batch 1 and 2, the reference and lite
-/// layers, with the CLI's allocator; `cargo bench --bench networks` compares whole networks):
+/// The tile size [`Mode::Auto`] picks for `channels → outputs` at `dilation` with an
+/// `output` map of `[oh, ow]`, or `None` for burn-flex's own convolution. Measured per layer
+/// (batch 2, the reference and lite layers, with the CLI's allocator; `cargo bench --bench
+/// networks` compares whole networks):
 /// * layers of at most 8 channels in or out (SegNet's first blocks) are faster in burn-flex's
 ///   direct paths: transforms cost as much as their few multiplications;
-/// * dilation ≥ 4 takes F2: the reference's 15×20 outputs leave phases of 4×5 there, which 4×4
-///   tiles cover with a third wasted (F2 and F4 time the same); dilation 2 takes F4;
-/// * everything else takes F4 (also 64→64 at 2×120×160: 14 ms against burn-flex's 26 ms), unless
-///   the caller caps it at `max` = F2.
-pub fn choose(channels: usize, outputs: usize, dilation: [usize; 2], max: Tile) -> Option<Tile> {
+/// * otherwise F4, unless its tiles waste so much of a small or finely dilated map that it does
+///   not need 20 % fewer multiplications than F2 ([`tile_cost`]), or the caller caps it at
+///   `max` = F2. On a 2-core AVX2 machine: the reference's dilation-4 layer (512 → 512, 15×20
+///   outputs, phases of 4×5; cost ratio 0.75) 18.4 ms in F4 against 21.6 in F2; the lite
+///   layer on an 8×8 map (phases of 2×2; ratio 2.25) 0.78 against 0.39 ms.
+pub fn choose(channels: usize, outputs: usize, dilation: [usize; 2], output: [usize; 2], max: Tile) -> Option<Tile> {
     if channels.min(outputs) <= 8 {
         return None;
     }
-    if dilation[0] >= 4 || dilation[1] >= 4 || max == Tile::F2 {
+    if max == Tile::F2 {
         return Some(Tile::F2);
     }
-    Some(Tile::F4)
+    let f4 = tile_cost(Tile::F4, output, dilation) as f64;
+    let f2 = tile_cost(Tile::F2, output, dilation) as f64;
+    Some(if f4 <= 0.8 * f2 { Tile::F4 } else { Tile::F2 })
+}
+
+/// Multiplications per channel pair of a convolution to `output` in `tile`s: the tile count
+/// (each dilation phase cut into runs of `m`, see [`axis_tiles`]) times `α²`.
+fn tile_cost(tile: Tile, output: [usize; 2], dilation: [usize; 2]) -> usize {
+    let m = tile.m();
+    let rows = axis_tiles(output[0], dilation[0], m).len();
+    let cols = axis_tiles(output[1], dilation[1], m).len();
+    rows * cols * tile.alpha() * tile.alpha()
 }
 
 thread_local! {
@@ -835,6 +848,21 @@ mod tests {
             "kernel larger than input"
         );
         assert!(Filters::new(&w[1..], 2, 3, Tile::F2).is_none());
+    }
+
+    /// The tile choice follows the multiplication counts: F4 where its tiles fit the dilation
+    /// phases, F2 where they would mostly hang over a small map, nothing for thin layers.
+    #[test]
+    fn choose_weighs_the_tiles_wasted_on_each_phase() {
+        // The reference's dilation-4 layer: 15×20 outputs, phases of 4×5.
+        assert_eq!(tile_cost(Tile::F2, [15, 20], [4, 4]), 8 * 12 * 16);
+        assert_eq!(tile_cost(Tile::F4, [15, 20], [4, 4]), 4 * 8 * 36);
+        assert_eq!(choose(512, 512, [4, 4], [15, 20], Tile::F4), Some(Tile::F4));
+        // An 8×8 map at dilation 4 leaves phases of 2×2, which a 4×4 tile covers a quarter of.
+        assert_eq!(choose(128, 128, [4, 4], [8, 8], Tile::F4), Some(Tile::F2));
+        assert_eq!(choose(64, 64, [1, 1], [120, 160], Tile::F4), Some(Tile::F4));
+        assert_eq!(choose(64, 64, [1, 1], [120, 160], Tile::F2), Some(Tile::F2));
+        assert_eq!(choose(8, 64, [1, 1], [120, 160], Tile::F4), None);
     }
 
     #[test]
