@@ -420,8 +420,11 @@ fn conv3x3_chunked(
     Some((y, [b_n, k_n, oh, ow]))
 }
 
-/// Most floats the V and M planes of one chunk of tiles hold (16 MiB each).
-const MAX_PLANES_FLOATS: usize = 1 << 22;
+/// Most floats the V and M planes of one chunk of tiles hold: 32 MiB each natively, 16 MiB in
+/// wasm, where memory is scarcer. Every chunk reads all of U again (37 MB for the reference
+/// `up_1`, 1024 → 256), so natively fewer, larger chunks pay: `up_1` at 2×30×40 took 53 ms in
+/// chunks of 16 MiB, 47 ms in one of 32 MiB, 71 ms in chunks of 4 MiB (2-core AVX2 machine).
+const MAX_PLANES_FLOATS: usize = if cfg!(target_arch = "wasm32") { 1 << 22 } else { 1 << 23 };
 
 /// Work buffers kept between calls on a thread: large fresh allocations are fresh pages, and
 /// their first-touch page faults cost as much as the transforms themselves.
