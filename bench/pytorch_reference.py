@@ -71,17 +71,21 @@ def gather(emb, choose):
     return torch.gather(emb.view(b, d, -1), 2, choose.repeat(1, d, 1))
 
 
-def posenet(sd, img, points, choose, obj, mask=None):
-    """MaskedFusion PoseNet (with `mask`) or DenseFusion's: (pred_r, pred_t, pred_c, emb)."""
-    emb = gather(pspnet(img, sd), choose)
-    x = points.transpose(2, 1)
-    n = x.shape[2]
-    x = F.relu(conv1d(x, sd, "feat.conv1"))
+def point_levels(sd, points, emb):
+    """The fusion's pointfeat_1 and pointfeat_2 (geometry and embedding, 1x1 convs + ReLU)."""
+    x = F.relu(conv1d(points.transpose(2, 1), sd, "feat.conv1"))
     e = F.relu(conv1d(emb, sd, "feat.e_conv1"))
     pf1 = torch.cat([x, e], 1)
     x = F.relu(conv1d(x, sd, "feat.conv2"))
     e = F.relu(conv1d(e, sd, "feat.e_conv2"))
-    pf2 = torch.cat([x, e], 1)
+    return pf1, torch.cat([x, e], 1)
+
+
+def posenet(sd, img, points, choose, obj, mask=None):
+    """MaskedFusion PoseNet (with `mask`) or DenseFusion's: (pred_r, pred_t, pred_c, emb)."""
+    emb = gather(pspnet(img, sd), choose)
+    n = points.shape[1]
+    pf1, pf2 = point_levels(sd, points, emb)
     g = F.relu(conv1d(F.relu(conv1d(pf2, sd, "feat.conv5")), sd, "feat.conv6"))
     feat = torch.cat([pf1, pf2, g.mean(2, keepdim=True).repeat(1, 1, n)], 1)
     if mask is not None:
@@ -98,13 +102,7 @@ def posenet(sd, img, points, choose, obj, mask=None):
 
 
 def refiner(sd, points, emb, obj):
-    x = points.transpose(2, 1)
-    x = F.relu(conv1d(x, sd, "feat.conv1"))
-    e = F.relu(conv1d(emb, sd, "feat.e_conv1"))
-    pf1 = torch.cat([x, e], 1)
-    x = F.relu(conv1d(x, sd, "feat.conv2"))
-    e = F.relu(conv1d(e, sd, "feat.e_conv2"))
-    pf2 = torch.cat([x, e], 1)
+    pf1, pf2 = point_levels(sd, points, emb)
     g = F.relu(conv1d(F.relu(conv1d(torch.cat([pf1, pf2], 1), sd, "feat.conv5")), sd, "feat.conv6"))
     g = g.mean(2)
     out = []
