@@ -13,6 +13,7 @@
 //! | [`reference`] | the reference quirks (pixel normalisation, mask planes, object-major heads) |
 //! | [`ops`] | resampling and pooling with exact PyTorch semantics; `conv2d` (Winograd or burn) |
 //! | [`winograd`] | Winograd F(4×4/2×2, 3×3) convolutions for burn-flex inference |
+//! | [`upconv`] | bilinear upsampling + 3×3 conv computed at the input resolution (burn-flex inference) |
 
 pub mod config;
 pub mod estimate;
@@ -24,6 +25,7 @@ pub mod reference;
 pub mod refiner;
 pub mod resnet;
 pub mod segnet;
+pub mod upconv;
 pub mod winograd;
 
 pub use config::{CnnConfig, MaskEncoder, NetConfig, PoseNetConfig, RefinerConfig, SegNetConfig};

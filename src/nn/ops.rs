@@ -5,7 +5,7 @@
 //! interpolation matrices applied with `matmul` (`Rows · X · Colsᵀ`): the weights are
 //! computed on the host with PyTorch's formulas, so no backend kernel's edge conventions leak in.
 
-use burn::nn::PaddingConfig2d;
+use burn::nn::{PRelu, PaddingConfig2d};
 use burn::nn::conv::{Conv1d, Conv2d};
 use burn::prelude::*;
 use burn::tensor::IndexingUpdateOp;
@@ -418,6 +418,86 @@ fn winograd_conv2d(conv: &Conv2d, x: Tensor<4>, (filters, bias, geometry): Winog
     }
 }
 
+/// `prelu(conv(resize_bilinear(x, out, align_corners)))` for a 3×3 conv with padding 1 (a PSPNet
+/// up-block), through [`crate::nn::upconv`] (the conv at the input resolution, then the resize)
+/// on burn-flex inference unless Winograd is off ([`crate::nn::winograd::Mode::Off`], which keeps
+/// burn's ops everywhere); otherwise the resize, [`conv2d`] and `prelu` as written.
+pub fn upsample_conv3x3(conv: &Conv2d, prelu: Option<&PRelu>, x: Tensor<4>, out: [usize; 2], align_corners: bool) -> Tensor<4> {
+    let Some(plan) = upconv_plan(conv, prelu, &x) else {
+        let y = conv2d(conv, resize_bilinear(x, out, align_corners));
+        return match prelu {
+            Some(prelu) => prelu.forward(y),
+            None => y,
+        };
+    };
+    let (filters, bias, slope) = plan;
+    let device = x.device();
+    let [b, c, h, w] = x.dims();
+    let k = conv.weight.dims()[0];
+    let data = x.into_data();
+    let rows = bilinear_taps(h, out[0], align_corners);
+    let cols = bilinear_taps(w, out[1], align_corners);
+    // The plan checked the dtype and the shapes, so this does not fail; were it to, the ops path
+    // would run instead.
+    let y = data.as_slice::<f32>().ok().and_then(|values| {
+        crate::nn::upconv::upsample_conv3x3(values, [b, c, h, w], &rows, &cols, &filters, bias.as_deref(), slope)
+    });
+    match y {
+        Some(y) => Tensor::from_data(TensorData::new(y, [b, k, out[0], out[1]]), &device),
+        None => {
+            let y = conv2d(conv, resize_bilinear(Tensor::from_data(data, &device), out, align_corners));
+            match prelu {
+                Some(prelu) => prelu.forward(y),
+                None => y,
+            }
+        }
+    }
+}
+
+type UpconvPlan = (std::sync::Arc<crate::nn::upconv::OffsetFilters>, Option<Vec<f32>>, Option<f32>);
+
+/// Whether `conv` (and `prelu`) after a resize of `x` run through [`crate::nn::upconv`].
+fn upconv_plan(conv: &Conv2d, prelu: Option<&PRelu>, x: &Tensor<4>) -> Option<UpconvPlan> {
+    use crate::nn::upconv::OffsetFilters;
+    use crate::nn::winograd;
+    if winograd::mode() == winograd::Mode::Off || !flex_inference(x) {
+        return None;
+    }
+    if conv.kernel_size != [3, 3] || conv.stride != [1, 1] || conv.dilation != [1, 1] || conv.groups != 1 {
+        return None;
+    }
+    if !matches!(conv.padding, PaddingConfig2d::Explicit(1, 1, 1, 1)) {
+        return None;
+    }
+    let [k, c, _, _] = conv.weight.dims();
+    if x.dims()[1] != c {
+        return None;
+    }
+    let slope = match prelu {
+        Some(prelu) => {
+            let alpha = prelu.alpha.val().into_data().try_into_vec::<f32>().ok()?;
+            match alpha[..] {
+                [slope] => Some(slope),
+                _ => return None,
+            }
+        }
+        None => None,
+    };
+    let make = || {
+        let w = conv.weight.val().into_data().try_into_vec::<f32>().ok()?;
+        OffsetFilters::new(&w, k, c)
+    };
+    let filters = match winograd::active_cache() {
+        Some(cache) => cache.get_or_insert_offsets((conv.weight.id.val(), [k, c]), make)?,
+        None => std::sync::Arc::new(make()?),
+    };
+    let bias = match &conv.bias {
+        Some(b) => Some(b.val().into_data().try_into_vec::<f32>().ok()?),
+        None => None,
+    };
+    Some((filters, bias, slope))
+}
+
 /// Whether `device` runs on one of burn's CPU backends.
 #[allow(deprecated)] // Device::ndarray: deprecated upstream, still a supported fallback here.
 fn is_cpu(device: &Device) -> bool {
@@ -478,6 +558,49 @@ mod tests {
                 usize::from(expect_cached),
                 "c {c} k {k}: filters transformed once, when used"
             );
+        }
+    }
+
+    /// The up-block on the host (conv at the input resolution, then the taps) equals burn's
+    /// resize, conv and PReLU, and caches its rearranged filters once; with Winograd off, or under
+    /// autodiff, it is burn's ops.
+    #[test]
+    fn upsample_conv_matches_resize_conv_prelu() {
+        use crate::nn::winograd::{self, Mode, ModeGuard, WeightCache};
+        use burn::nn::PReluConfig;
+        use burn::nn::conv::Conv2dConfig;
+        let device = Device::flex();
+        for (c, k, h, w, bias) in [(24, 40, 7, 9, true), (9, 5, 3, 4, false)] {
+            let conv = Conv2dConfig::new([c, k], [3, 3])
+                .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+                .with_bias(bias)
+                .init(&device);
+            let prelu = PReluConfig::new().with_alpha(0.3).init(&device);
+            let x = Tensor::<4>::random([2, c, h, w], burn::tensor::Distribution::Uniform(-1.0, 1.0), &device);
+            let want = prelu.forward(conv.forward(resize_bilinear(x.clone(), [2 * h, 2 * w], true)));
+            let want = want.into_data().try_to_vec::<f32>().unwrap();
+            let cache = WeightCache::new();
+            for mode in [Mode::Auto, Mode::Off] {
+                let _mode = ModeGuard::new(mode);
+                for _ in 0..2 {
+                    let got = winograd::with_cache(&cache, || upsample_conv3x3(&conv, Some(&prelu), x.clone(), [2 * h, 2 * w], true));
+                    assert_eq!(got.dims(), [2, k, 2 * h, 2 * w]);
+                    let got = got.into_data().try_to_vec::<f32>().unwrap();
+                    let worst = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+                    assert!(worst < 1e-5, "c {c} k {k} {mode:?}: {worst}");
+                }
+            }
+            assert_eq!(cache.len(), 1, "the offset-major filters are made once, in Auto only");
+        }
+        #[cfg(not(target_arch = "wasm32"))]
+        {
+            let ad = Device::flex().autodiff();
+            let conv = Conv2dConfig::new([4, 4], [3, 3]).with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1)).init(&ad);
+            let x = Tensor::<4>::random([1, 4, 3, 3], burn::tensor::Distribution::Uniform(-1.0, 1.0), &ad).require_grad();
+            let cache = WeightCache::new();
+            let y = winograd::with_cache(&cache, || upsample_conv3x3(&conv, None, x.clone(), [6, 6], true));
+            let grads = y.sum().backward();
+            assert!(x.grad(&grads).is_some() && cache.is_empty());
         }
     }
 

@@ -10,7 +10,7 @@
 //!   resolution for inputs whose sides are multiples of 8. The dropouts are identity at inference.
 
 use super::config::CnnConfig;
-use super::ops::{adaptive_avg_pool, conv2d, log_softmax, resize_bilinear};
+use super::ops::{adaptive_avg_pool, log_softmax, resize_bilinear, upsample_conv3x3};
 use super::resnet::DilatedResNet18;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{PRelu, PReluConfig, PaddingConfig2d};
@@ -86,8 +86,7 @@ impl UpsampleBlock {
 
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let [_, _, h, w] = x.dims();
-        let x = resize_bilinear(x, [2 * h, 2 * w], true);
-        self.prelu.forward(conv2d(&self.conv, x))
+        upsample_conv3x3(&self.conv, Some(&self.prelu), x, [2 * h, 2 * w], true)
     }
 }
 

@@ -182,13 +182,13 @@ fn axis_tiles(out: usize, dilation: usize, m: usize) -> Vec<(usize, usize)> {
 
 /// A pointer that rayon tasks writing disjoint ranges may share.
 #[derive(Clone, Copy)]
-struct SharedMut(*mut f32);
+pub(crate) struct SharedMut(pub(crate) *mut f32);
 unsafe impl Send for SharedMut {}
 unsafe impl Sync for SharedMut {}
 
 impl SharedMut {
     /// A method, so that closures capture the whole (`Sync`) wrapper, not its raw field.
-    fn at(&self, offset: usize) -> *mut f32 {
+    pub(crate) fn at(&self, offset: usize) -> *mut f32 {
         self.0.wrapping_add(offset)
     }
 }
@@ -475,7 +475,7 @@ const PARALLEL_MIN_WORK: usize = if cfg!(target_arch = "wasm32") { 1 << 21 } els
 
 /// Runs `f(i)` for `i in 0..n`, on rayon's pool natively and in the threaded wasm build when the
 /// loop's `work` (about its multiply-adds) is worth it.
-fn for_each(n: usize, work: usize, f: &(dyn Fn(usize) + Sync)) {
+pub(crate) fn for_each(n: usize, work: usize, f: &(dyn Fn(usize) + Sync)) {
     if work >= PARALLEL_MIN_WORK {
         #[cfg(any(not(target_arch = "wasm32"), feature = "threads"))]
         {
@@ -553,6 +553,7 @@ unsafe fn run_range_avx2<F: Fn(usize, &mut [f32])>(
 #[derive(Debug, Default)]
 pub struct WeightCache {
     filters: Mutex<HashMap<(u64, [usize; 2], Tile), Arc<Filters>>>,
+    offsets: Mutex<HashMap<(u64, [usize; 2]), Arc<crate::nn::upconv::OffsetFilters>>>,
 }
 
 impl WeightCache {
@@ -578,8 +579,28 @@ impl WeightCache {
         Some(f)
     }
 
+    /// The cached offset-major filters ([`crate::nn::upconv`]) for `key`, or `make()` stored
+    /// under it.
+    pub fn get_or_insert_offsets(
+        &self,
+        key: (u64, [usize; 2]),
+        make: impl FnOnce() -> Option<crate::nn::upconv::OffsetFilters>,
+    ) -> Option<Arc<crate::nn::upconv::OffsetFilters>> {
+        if let Ok(map) = self.offsets.lock()
+            && let Some(f) = map.get(&key)
+        {
+            return Some(f.clone());
+        }
+        let f = Arc::new(make()?);
+        if let Ok(mut map) = self.offsets.lock() {
+            map.insert(key, f.clone());
+        }
+        Some(f)
+    }
+
+    /// How many filter banks it holds (Winograd and offset-major together).
     pub fn len(&self) -> usize {
-        self.filters.lock().map(|m| m.len()).unwrap_or(0)
+        self.filters.lock().map(|m| m.len()).unwrap_or(0) + self.offsets.lock().map(|m| m.len()).unwrap_or(0)
     }
 
     pub fn is_empty(&self) -> bool {
