@@ -28,7 +28,7 @@ fn bilinear_matrix(input: usize, output: usize, align_corners: bool) -> Vec<f32>
 
 /// The two source indices and weights of each output of [`bilinear_matrix`] (`i0 == i1` at the
 /// upper edge, where both weights apply to the same sample).
-fn bilinear_taps(input: usize, output: usize, align_corners: bool) -> Vec<(usize, usize, f32, f32)> {
+pub(crate) fn bilinear_taps(input: usize, output: usize, align_corners: bool) -> Vec<(usize, usize, f32, f32)> {
     let scale = if align_corners {
         if output > 1 { (input as f32 - 1.0) / (output as f32 - 1.0) } else { 0.0 }
     } else {
@@ -135,7 +135,7 @@ pub fn adaptive_avg_pool(x: Tensor<4>, out: [usize; 2]) -> Tensor<4> {
 
 /// Whether `x` is an f32 tensor for inference on burn-flex (no autodiff), which the host kernels
 /// of this module ([`winograd`](crate::nn::winograd), resize, log-softmax) compute directly.
-fn flex_inference<const D: usize>(x: &Tensor<D>) -> bool {
+pub(crate) fn flex_inference<const D: usize>(x: &Tensor<D>) -> bool {
     let device = x.device();
     device == Device::flex() && !device.is_autodiff() && x.dtype() == burn::tensor::DType::F32
 }

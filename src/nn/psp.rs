@@ -10,7 +10,7 @@
 //!   resolution for inputs whose sides are multiples of 8. The dropouts are identity at inference.
 
 use super::config::CnnConfig;
-use super::ops::{adaptive_avg_pool, log_softmax, resize_bilinear, upsample_conv3x3};
+use super::ops::{adaptive_avg_pool, bilinear_taps, flex_inference, log_softmax, resize_bilinear, upsample_conv3x3};
 use super::resnet::DilatedResNet18;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{PRelu, PReluConfig, PaddingConfig2d};
@@ -136,11 +136,32 @@ impl PspNet {
         let x = self.up_2.forward(self.up_1.forward(x));
         let [b, _, h, w] = x.dims();
         let [_, n] = choose.dims();
-        let x = resize_bilinear(x, [2 * h, 2 * w], true);
-        let rows = patches_3x3(x, choose);
+        let rows = upsampled_patches_3x3(x, choose, [2 * h, 2 * w]);
         let hidden = self.up_3.prelu.forward(conv_rows(&self.up_3.conv, rows));
         let embedding = self.final_conv.weight.dims()[0];
         log_softmax(conv_rows(&self.final_conv, hidden), 1).reshape([b, n, embedding]).swap_dims(1, 2)
+    }
+}
+
+/// [`patches_3x3`] of `resize_bilinear(x, out, true)`; on burn-flex inference read through the
+/// bilinear taps on the host, without resizing `x` ([`crate::nn::upconv::upsampled_patches_3x3`]).
+fn upsampled_patches_3x3(x: Tensor<4>, choose: Tensor<2, Int>, out: [usize; 2]) -> Tensor<2> {
+    if !flex_inference(&x) || crate::nn::winograd::mode() == crate::nn::winograd::Mode::Off {
+        return patches_3x3(resize_bilinear(x, out, true), choose);
+    }
+    let device = x.device();
+    let [b, c, h, w] = x.dims();
+    let [_, n] = choose.dims();
+    // `x` by value: a uniquely held flex tensor gives its buffer up without a copy.
+    let data = x.into_data();
+    let patches = choose.clone().into_data().convert::<i64>().into_vec::<i64>().ok().and_then(|picks| {
+        let (rows, cols) = (bilinear_taps(h, out[0], true), bilinear_taps(w, out[1], true));
+        crate::nn::upconv::upsampled_patches_3x3(data.as_slice::<f32>().ok()?, [b, c, h, w], &rows, &cols, &picks, n)
+    });
+    match patches {
+        Some(patches) => Tensor::from_data(TensorData::new(patches, [b * n, c * 9]), &device),
+        // Out-of-range `choose` values (a caller's contract) take the tensor ops' gather.
+        None => patches_3x3(resize_bilinear(Tensor::from_data(data, &device), out, true), choose),
     }
 }
 

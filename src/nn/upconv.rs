@@ -165,6 +165,46 @@ pub fn upsample_conv3x3(
     Some(y)
 }
 
+/// The zero-padded 3×3 neighbourhoods, in the resized map, of the row-major pixels `choose [b, n]`
+/// of that map (`rows.len() × cols.len()`), read through the bilinear taps from `x: [b, C, h, w]`
+/// without resizing it: rows `[b·n, C·9]` in the `(channel, ky, kx)` order of a conv weight's last
+/// three axes. `None` when the shapes disagree or a pixel lies outside the map.
+pub fn upsampled_patches_3x3(x: &[f32], shape: [usize; 4], rows: &Taps, cols: &Taps, choose: &[i64], n: usize) -> Option<Vec<f32>> {
+    let [b_n, c_n, h, w] = shape;
+    let (oh, ow) = (rows.len(), cols.len());
+    if x.len() != b_n * c_n * h * w
+        || choose.len() != b_n * n
+        || choose.iter().any(|&p| p < 0 || p as usize >= oh * ow)
+        || rows.iter().any(|&(i0, i1, _, _)| i0.max(i1) >= h)
+        || cols.iter().any(|&(i0, i1, _, _)| i0.max(i1) >= w)
+    {
+        return None;
+    }
+    let width = c_n * 9;
+    let mut out = vec![0.0f32; b_n * n * width];
+    let out_ptr = SharedMut(out.as_mut_ptr());
+    let point = |task: usize| {
+        let b = task / n;
+        let (py, px) = (choose[task] as usize / ow, choose[task] as usize % ow);
+        // SAFETY: task i writes row i only.
+        let dst = unsafe { std::slice::from_raw_parts_mut(out_ptr.at(task * width), width) };
+        for ky in 0..3 {
+            let Some(&(y0, y1, wy0, wy1)) = (py + ky).checked_sub(1).and_then(|q| rows.get(q)) else { continue };
+            for kx in 0..3 {
+                let Some(&(x0, x1, wx0, wx1)) = (px + kx).checked_sub(1).and_then(|q| cols.get(q)) else { continue };
+                for c in 0..c_n {
+                    let plane = &x[(b * c_n + c) * h * w..(b * c_n + c + 1) * h * w];
+                    let top = wx0 * plane[y0 * w + x0] + wx1 * plane[y0 * w + x1];
+                    let bottom = wx0 * plane[y1 * w + x0] + wx1 * plane[y1 * w + x1];
+                    dst[c * 9 + ky * 3 + kx] = wy0 * top + wy1 * bottom;
+                }
+            }
+        }
+    };
+    for_each(b_n * n, b_n * n * width * 4, &point);
+    Some(out)
+}
+
 /// Column blocks per image of the low-resolution gemm: enough for two to four threads to share
 /// one image's product, few enough that each block's gemm packs a wide panel.
 const BLOCKS_PER_IMAGE: usize = 4;
@@ -277,6 +317,49 @@ mod tests {
             let worst = got.iter().zip(&want).map(|(&g, &v)| (g as f64 - v).abs()).fold(0.0, f64::max);
             assert!(worst < 1e-5, "{:?} → {:?}: differs from the direct convolution by {worst}", [b, c, h, w], [oh, ow]);
         }
+    }
+
+    /// The patches read through the taps equal the patches of the resized map (zero outside it).
+    #[test]
+    fn patches_equal_those_of_the_resized_map() {
+        let ([b, c, h, w], [oh, ow]) = ([2usize, 3usize, 4usize, 5usize], [8usize, 10usize]);
+        let x = values(b * c * h * w, 4);
+        let (rows, cols) = (taps(h, oh, true), taps(w, ow, true));
+        let mut up = vec![0.0f32; b * c * oh * ow];
+        for bc in 0..b * c {
+            for (oy, &(y0, y1, wy0, wy1)) in rows.iter().enumerate() {
+                for (ox, &(x0, x1, wx0, wx1)) in cols.iter().enumerate() {
+                    let at = |yy: usize, xx: usize| x[bc * h * w + yy * w + xx];
+                    up[bc * oh * ow + oy * ow + ox] = wy0 * (wx0 * at(y0, x0) + wx1 * at(y0, x1)) + wy1 * (wx0 * at(y1, x0) + wx1 * at(y1, x1));
+                }
+            }
+        }
+        // corners, edges and an inner pixel, per image
+        let picks = [0i64, 9, 70, 79, 35, 21, 1, 10];
+        let n = picks.len() / b;
+        let got = upsampled_patches_3x3(&x, [b, c, h, w], &rows, &cols, &picks, n).unwrap();
+        assert_eq!(got.len(), b * n * c * 9);
+        for (i, &p) in picks.iter().enumerate() {
+            let (bi, py, px) = (i / n, p as usize / ow, p as usize % ow);
+            for ch in 0..c {
+                for ky in 0..3 {
+                    for kx in 0..3 {
+                        let (yy, xx) = (py as isize + ky as isize - 1, px as isize + kx as isize - 1);
+                        let want = if yy < 0 || xx < 0 || yy >= oh as isize || xx >= ow as isize {
+                            0.0
+                        } else {
+                            up[((bi * c + ch) * oh + yy as usize) * ow + xx as usize]
+                        };
+                        let value = got[i * c * 9 + ch * 9 + ky * 3 + kx];
+                        assert!((value - want).abs() < 1e-6, "pixel {p} channel {ch} tap ({ky}, {kx}): {value} against {want}");
+                    }
+                }
+            }
+        }
+        // out-of-range pixels and a short `choose` are refused
+        assert!(upsampled_patches_3x3(&x, [b, c, h, w], &rows, &cols, &[0, 80, 1, 2], 2).is_none());
+        assert!(upsampled_patches_3x3(&x, [b, c, h, w], &rows, &cols, &[0, -1, 1, 2], 2).is_none());
+        assert!(upsampled_patches_3x3(&x, [b, c, h, w], &rows, &cols, &[0, 1, 2], 2).is_none());
     }
 
     #[test]
