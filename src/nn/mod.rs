@@ -13,9 +13,11 @@
 //! | [`reference`] | the reference quirks (pixel normalisation, mask planes, object-major heads) |
 //! | [`ops`] | resampling and pooling with exact PyTorch semantics; `conv2d` (Winograd or burn) |
 //! | [`winograd`] | Winograd F(4×4/2×2, 3×3) convolutions for burn-flex inference |
+//! | [`direct`] | strided convolutions (im2col + gemm) and max-pooling on the host (burn-flex inference) |
 //! | [`upconv`] | bilinear upsampling + 3×3 conv computed at the input resolution (burn-flex inference) |
 
 pub mod config;
+pub mod direct;
 pub mod estimate;
 pub mod fusion;
 pub mod ops;

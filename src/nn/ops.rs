@@ -348,9 +348,75 @@ pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
 /// [`conv2d`] with Winograd tiles no larger than `max` (F2's rounding error is a few times
 /// smaller than F4's: layers fed with large activations, such as SegNet's 0–255 pixels, use it).
 pub fn conv2d_capped(conv: &Conv2d, x: Tensor<4>, max: crate::nn::winograd::Tile) -> Tensor<4> {
-    match winograd_plan(conv, &x, max) {
-        Some(plan) => winograd_conv2d(conv, x, plan),
-        None => conv.forward(x),
+    if let Some(plan) = winograd_plan(conv, &x, max) {
+        return winograd_conv2d(conv, x, plan);
+    }
+    if let Some(window) = direct_window(conv, &x) {
+        return direct_conv2d(conv, x, window);
+    }
+    conv.forward(x)
+}
+
+/// The window of a convolution that [`crate::nn::direct::conv2d`] runs (im2col + gemm) on burn-flex
+/// inference, when Winograd does not: strided kernels larger than 1×1 (the ResNet stem, the
+/// stride-2 3×3), ungrouped, undilated, with symmetric explicit padding. `None`: burn's
+/// convolution (stride-1 layers too narrow for Winograd keep burn-flex's direct paths).
+fn direct_window(conv: &Conv2d, x: &Tensor<4>) -> Option<crate::nn::direct::Window> {
+    use crate::nn::winograd;
+    if winograd::mode() == winograd::Mode::Off || !flex_inference(x) {
+        return None;
+    }
+    if conv.kernel_size == [1, 1] || conv.stride == [1, 1] || conv.dilation != [1, 1] || conv.groups != 1 {
+        return None;
+    }
+    let padding = match conv.padding {
+        PaddingConfig2d::Explicit(top, left, bottom, right) if top == bottom && left == right => [top, left],
+        PaddingConfig2d::Valid => [0, 0],
+        _ => return None,
+    };
+    let [_, c, _, _] = conv.weight.dims();
+    let [_, xc, h, w] = x.dims();
+    let window = crate::nn::direct::Window { kernel: conv.kernel_size, stride: conv.stride, padding };
+    (xc == c && window.output_size(h, w).is_some()).then_some(window)
+}
+
+/// Runs [`crate::nn::direct::conv2d`] on `x` (burn's convolution should it refuse the shapes).
+fn direct_conv2d(conv: &Conv2d, x: Tensor<4>, window: crate::nn::direct::Window) -> Tensor<4> {
+    let device = x.device();
+    let shape = x.dims();
+    let k = conv.weight.dims()[0];
+    let weight = conv.weight.val().into_data();
+    let bias = conv.bias.as_ref().map(|b| b.val().into_data());
+    let data = x.into_data();
+    let y = (|| {
+        let bias = match &bias {
+            Some(b) => Some(b.as_slice::<f32>().ok()?),
+            None => None,
+        };
+        crate::nn::direct::conv2d(data.as_slice::<f32>().ok()?, shape, weight.as_slice::<f32>().ok()?, k, bias, window)
+    })();
+    match y {
+        Some((y, out)) => Tensor::from_data(TensorData::new(y, out), &device),
+        None => conv.forward(Tensor::from_data(data, &device)),
+    }
+}
+
+/// `max_pool2d(x, kernel, stride, padding)` (PyTorch semantics: padding is −∞), on the host for
+/// burn-flex inference unless Winograd is off ([`crate::nn::direct::max_pool2d`]).
+pub fn max_pool2d(x: Tensor<4>, kernel: [usize; 2], stride: [usize; 2], padding: [usize; 2]) -> Tensor<4> {
+    let burn_pool = |x: Tensor<4>| {
+        burn::tensor::module::max_pool2d(x, MaxPoolOptions::new(kernel).with_stride(stride).with_padding(padding))
+    };
+    if crate::nn::winograd::mode() == crate::nn::winograd::Mode::Off || !flex_inference(&x) {
+        return burn_pool(x);
+    }
+    let device = x.device();
+    let shape = x.dims();
+    let data = x.into_data();
+    let window = crate::nn::direct::Window { kernel, stride, padding };
+    match data.as_slice::<f32>().ok().and_then(|values| crate::nn::direct::max_pool2d(values, shape, window)) {
+        Some((y, out)) => Tensor::from_data(TensorData::new(y, out), &device),
+        None => burn_pool(Tensor::from_data(data, &device)),
     }
 }
 
@@ -558,6 +624,39 @@ mod tests {
                 usize::from(expect_cached),
                 "c {c} k {k}: filters transformed once, when used"
             );
+        }
+    }
+
+    /// The strided convolutions (the stem's 7×7, a 3×3 with bias) and the stem's max-pool on the
+    /// host equal burn's; with Winograd off they are burn's.
+    #[test]
+    fn direct_conv_and_pool_match_burn() {
+        use crate::nn::winograd::{Mode, ModeGuard};
+        use burn::nn::conv::Conv2dConfig;
+        let device = Device::flex();
+        let close = |a: Tensor<4>, b: Tensor<4>, what: &str| {
+            assert_eq!(a.dims(), b.dims(), "{what}");
+            let worst: f32 = (a - b).abs().max().into_scalar();
+            assert!(worst < 1e-5, "{what}: {worst}");
+        };
+        for (c, k, kernel, pad, bias) in [(3, 16, 7, 3, false), (12, 20, 3, 1, true)] {
+            let conv = Conv2dConfig::new([c, k], [kernel, kernel])
+                .with_stride([2, 2])
+                .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
+                .with_bias(bias)
+                .init(&device);
+            let x = Tensor::<4>::random([2, c, 19, 24], burn::tensor::Distribution::Uniform(-1.0, 1.0), &device);
+            let want = conv.forward(x.clone());
+            for mode in [Mode::Auto, Mode::Off] {
+                let _mode = ModeGuard::new(mode);
+                close(conv2d(&conv, x.clone()), want.clone(), &format!("{kernel}x{kernel} conv, {mode:?}"));
+            }
+        }
+        let x = Tensor::<4>::random([2, 5, 17, 22], burn::tensor::Distribution::Uniform(-1.0, 1.0), &device);
+        let want = burn::tensor::module::max_pool2d(x.clone(), MaxPoolOptions::new([3, 3]).with_stride([2, 2]).with_padding([1, 1]));
+        for mode in [Mode::Auto, Mode::Off] {
+            let _mode = ModeGuard::new(mode);
+            close(max_pool2d(x.clone(), [3, 3], [2, 2], [1, 1]), want.clone(), &format!("max-pool, {mode:?}"));
         }
     }
 

@@ -154,7 +154,7 @@ fn upsampled_patches_3x3(x: Tensor<4>, choose: Tensor<2, Int>, out: [usize; 2]) 
     let [_, n] = choose.dims();
     // `x` by value: a uniquely held flex tensor gives its buffer up without a copy.
     let data = x.into_data();
-    let patches = choose.clone().into_data().convert::<i64>().into_vec::<i64>().ok().and_then(|picks| {
+    let patches = choose.clone().into_data().convert::<i64>().try_into_vec::<i64>().ok().and_then(|picks| {
         let (rows, cols) = (bilinear_taps(h, out[0], true), bilinear_taps(w, out[1], true));
         crate::nn::upconv::upsampled_patches_3x3(data.as_slice::<f32>().ok()?, [b, c, h, w], &rows, &cols, &picks, n)
     });

@@ -11,8 +11,7 @@ use burn::nn::PaddingConfig2d;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::prelude::*;
 use burn::tensor::activation::relu;
-use burn::tensor::ops::MaxPoolOptions;
-use super::ops::conv2d;
+use super::ops::{conv2d, max_pool2d};
 
 /// A 3×3 conv with padding = dilation (size preserving at stride 1), no bias.
 fn conv3x3(input: usize, output: usize, stride: usize, dilation: usize, device: &Device) -> Conv2d {
@@ -91,9 +90,8 @@ impl DilatedResNet18 {
 
     /// `[b, c, h, w]` → `[b, widths[3], h/8, w/8]` (for `h`, `w` multiples of 8).
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let x = relu(self.conv1.forward(x));
-        let mut x =
-            burn::tensor::module::max_pool2d(x, MaxPoolOptions::new([3, 3]).with_stride([2, 2]).with_padding([1, 1]));
+        let x = relu(conv2d(&self.conv1, x));
+        let mut x = max_pool2d(x, [3, 3], [2, 2], [1, 1]);
         for block in self.layer1.iter().chain(&self.layer2).chain(&self.layer3).chain(&self.layer4) {
             x = block.forward(x);
         }
