@@ -275,13 +275,11 @@ pub fn estimate(posenet: &PoseNet, refinement: Option<Refinement<'_>>, input: &E
     let posenet_pose = pose;
     let mut iterations = Vec::new();
     if let Some(Refinement { refiner, iterations: k }) = refinement {
-        for _ in 0..k {
+        // The embedding's share of the refiner is the same at every iteration.
+        let colour = if k > 0 { Some(refiner.colour(out.embedding.clone())?) } else { None };
+        for colour in colour.iter().cycle().take(k) {
             let new_points = to_object_frame(input.points, &pose);
-            let correction = refiner.forward(
-                points_tensor(&new_points, prepared.n, &device),
-                out.embedding.clone(),
-                prepared.obj.clone(),
-            )?;
+            let correction = refiner.forward_with(points_tensor(&new_points, prepared.n, &device), colour, prepared.obj.clone())?;
             let rq = read("refiner rotation", correction.rotation)?;
             let rt = read("refiner translation", correction.translation)?;
             let step = RefineStep { new_points, ..compose(&pose, &rq, &rt)? };
@@ -317,13 +315,11 @@ pub async fn estimate_async(
     let posenet_pose = pose;
     let mut iterations = Vec::new();
     if let Some(Refinement { refiner, iterations: k }) = refinement {
-        for _ in 0..k {
+        // The embedding's share of the refiner is the same at every iteration.
+        let colour = if k > 0 { Some(refiner.colour(out.embedding.clone())?) } else { None };
+        for colour in colour.iter().cycle().take(k) {
             let new_points = to_object_frame(input.points, &pose);
-            let correction = refiner.forward(
-                points_tensor(&new_points, prepared.n, &device),
-                out.embedding.clone(),
-                prepared.obj.clone(),
-            )?;
+            let correction = refiner.forward_with(points_tensor(&new_points, prepared.n, &device), colour, prepared.obj.clone())?;
             let rq = read_async("refiner rotation", correction.rotation).await?;
             let rt = read_async("refiner translation", correction.translation).await?;
             let step = RefineStep { new_points, ..compose(&pose, &rq, &rt)? };

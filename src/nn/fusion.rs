@@ -106,4 +106,37 @@ impl PointFusion {
         let [b, c, _] = global.dims();
         global.reshape([b, c])
     }
+
+    /// Refiner: the colour side of [`PointFusion::pooled`] for one `embedding [b, e, n]`, which
+    /// the iterations share (only the points move): `conv5`'s input is `[geo₁, emb₁, geo₂, emb₂]`,
+    /// so its product splits into the geometry and colour blocks' products, and the colour part
+    /// (with the bias) is computed once, `[b, global₀, n]`.
+    pub fn pooled_colour(&self, embedding: Tensor<3>) -> Tensor<3> {
+        let e1 = relu(pointwise(&self.e_conv1, embedding));
+        let e2 = relu(pointwise(&self.e_conv2, e1.clone()));
+        let [g1, c1, g2] = [self.conv1.weight.dims()[0], self.e_conv1.weight.dims()[0], self.conv2.weight.dims()[0]];
+        let mut y = self.conv5_slice(g1, c1).matmul(e1) + self.conv5_slice(g1 + c1 + g2, e2.dims()[1]).matmul(e2);
+        if let Some(bias) = &self.conv5.bias {
+            y = y + bias.val().reshape([1, self.conv5.weight.dims()[0], 1]);
+        }
+        y
+    }
+
+    /// [`PointFusion::pooled`] given [`PointFusion::pooled_colour`] of its embedding (the same
+    /// values up to float summation order).
+    pub fn pooled_with(&self, points: Tensor<3>, colour: Tensor<3>) -> Tensor<2> {
+        let x1 = relu(pointwise(&self.conv1, points));
+        let x2 = relu(pointwise(&self.conv2, x1.clone()));
+        let [g1, c1, g2] = [self.conv1.weight.dims()[0], self.e_conv1.weight.dims()[0], self.conv2.weight.dims()[0]];
+        let x = self.conv5_slice(0, g1).matmul(x1) + self.conv5_slice(g1 + c1, g2).matmul(x2) + colour;
+        let x = relu(pointwise(&self.conv6, relu(x)));
+        let [b, c, _] = x.dims();
+        x.mean_dim(2).reshape([b, c])
+    }
+
+    /// Input channels `offset..offset + width` of `conv5`'s weight, `[1, global₀, width]`.
+    fn conv5_slice(&self, offset: usize, width: usize) -> Tensor<3> {
+        let [out, input, _] = self.conv5.weight.dims();
+        self.conv5.weight.val().reshape([1, out, input]).narrow(2, offset, width)
+    }
 }

@@ -83,19 +83,40 @@ impl PoseRefineNet {
     /// PoseNet's), `obj [b]` → the pose correction. Shapes are checked; `obj` values are the
     /// caller's contract.
     pub fn forward(&self, points: Tensor<3>, embedding: Tensor<3>, obj: Tensor<1, Int>) -> Result<RefinerOutput> {
-        let [b, n, three] = points.dims();
-        let [eb, e, en] = embedding.dims();
-        let [ob] = obj.dims();
-        if three != 3 || n == 0 || [eb, e, en] != [b, self.embedding, n] || ob != b {
+        let colour = self.colour(embedding)?;
+        self.forward_with(points, &colour, obj)
+    }
+
+    /// The embedding's share of every iteration ([`PointFusion::pooled_colour`]), for
+    /// [`PoseRefineNet::forward_with`]: the estimate loop computes it once per crop.
+    pub fn colour(&self, embedding: Tensor<3>) -> Result<RefinerColour> {
+        let [b, e, n] = embedding.dims();
+        if e != self.embedding || n == 0 {
             return Err(Error::SizeMismatch(format!(
-                "refiner inputs disagree: points {:?}, embedding {:?} (expected [{b}, {}, {n}]), obj {:?}",
+                "refiner embedding must be [b, {}, n] with n > 0, got {:?}",
+                self.embedding,
+                [b, e, n]
+            )));
+        }
+        Ok(RefinerColour { conv5: self.feat.pooled_colour(embedding), batch: b, points: n })
+    }
+
+    /// [`PoseRefineNet::forward`] with the embedding's share computed beforehand.
+    pub fn forward_with(&self, points: Tensor<3>, colour: &RefinerColour, obj: Tensor<1, Int>) -> Result<RefinerOutput> {
+        let [b, n, three] = points.dims();
+        let [ob] = obj.dims();
+        if three != 3 || n == 0 || [b, n] != [colour.batch, colour.points] || ob != b {
+            return Err(Error::SizeMismatch(format!(
+                "refiner inputs disagree: points {:?}, embedding [{}, {}, {}] (expected [{b}, {}, {n}]), obj {:?}",
                 [b, n, three],
-                [eb, e, en],
+                colour.batch,
+                self.embedding,
+                colour.points,
                 self.embedding,
                 [ob]
             )));
         }
-        let global = self.feat.pooled(points.swap_dims(1, 2), embedding);
+        let global = self.feat.pooled_with(points.swap_dims(1, 2), colour.conv5.clone());
         let rotation = self.r.forward(global.clone());
         let translation = self.t.forward(global);
         Ok(RefinerOutput {
@@ -103,4 +124,12 @@ impl PoseRefineNet {
             translation: select_object_vector(translation, obj, 3),
         })
     }
+}
+
+/// [`PoseRefineNet::colour`]: `conv5`'s colour-block product plus its bias, `[b, global₀, n]`.
+#[derive(Debug, Clone)]
+pub struct RefinerColour {
+    conv5: Tensor<3>,
+    batch: usize,
+    points: usize,
 }
