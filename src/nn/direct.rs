@@ -7,7 +7,7 @@
 //! writes NCHW directly, and the pooling a plain loop over each plane.
 //! [`crate::nn::ops`] decides when they run.
 
-use super::winograd::{SharedMut, for_each};
+use super::winograd::{SharedMut, for_each, gemm_into};
 
 /// Geometry of a 2-D window (convolution kernel or pooling window), no dilation.
 #[derive(Clone, Copy, Debug)]
@@ -76,29 +76,7 @@ pub fn conv2d(x: &[f32], shape: [usize; 4], weight: &[f32], outputs: usize, bias
         let width = block.min(p - j0);
         // SAFETY: task (b, j0) writes columns j0..j0 + width of image b's output planes only;
         // every operand index lies inside its buffer for the strides given.
-        unsafe {
-            gemm::gemm(
-                outputs,
-                width,
-                depth,
-                y_ptr.at(b * outputs * p + j0),
-                1,
-                p as isize,
-                bias.is_some(),
-                weight.as_ptr(),
-                1,
-                depth as isize,
-                cols.as_ptr().add(b * depth * p + j0),
-                1,
-                p as isize,
-                1.0,
-                1.0,
-                false,
-                false,
-                false,
-                gemm::Parallelism::None,
-            );
-        }
+        unsafe { gemm_into([outputs, width, depth], y_ptr.at(b * outputs * p + j0), p, bias.is_some(), weight.as_ptr(), [depth, 1], cols.as_ptr().add(b * depth * p + j0), p) };
     };
     for_each(b_n * blocks, b_n * outputs * depth * p, &product);
     Some((y, [b_n, outputs, oh, ow]))

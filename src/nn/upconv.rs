@@ -11,13 +11,17 @@
 //! and each output pixel sums four bilinear taps of nine of them. That is as many multiplications
 //! as a Winograd F(4×4) convolution at the output resolution for ×2 (`9/4` per output and channel
 //! pair), but without its transforms, without resizing the wide input, as one large gemm with
-//! plain f32 rounding. For the reference `up_1` (1024 → 256, 15×20 → 30×40) and `up_2`
-//! (256 → 64, 30×40 → 60×80) see `cargo bench --bench networks`.
+//! plain f32 rounding: for the reference `up_1` (1024 → 256, 15×20 → 30×40, two crops) 51 → 37 ms,
+//! and `up_2` (256 → 64, 30×40 → 60×80) 25 → 13 ms on a 2-core AVX2 machine.
 //!
-//! Only inference on burn-flex uses it ([`crate::nn::ops::upsample_conv3x3`] decides); the
-//! offset-major weights are cached in the estimator's [`WeightCache`](crate::nn::winograd::WeightCache).
+//! [`upsampled_patches_3x3`] is the same idea for `up_3` in `PspNet::forward_at`: the chosen
+//! pixels' 3×3 patches of the resized map, read through the taps without resizing it.
+//!
+//! Only inference on burn-flex uses them ([`crate::nn::ops::upsample_conv3x3`] and
+//! `PspNet::forward_at` decide); the offset-major weights are cached in the estimator's
+//! [`WeightCache`](crate::nn::winograd::WeightCache).
 
-use super::winograd::{SharedMut, for_each};
+use super::winograd::{SharedMut, for_each, gemm_into};
 
 /// A 3×3 filter bank `[K, C, 3, 3]` rearranged as the row-major `[C, 9K]` right-hand side of the
 /// low-resolution gemm: column `δ·K + o` holds `W[o, ·, ky, kx]` for `δ = 3·ky + kx`.
@@ -93,29 +97,7 @@ pub fn upsample_conv3x3(
         let lhs = &x[b * c_n * s..(b + 1) * c_n * s];
         // SAFETY: task (b, j0) writes columns j0..j0 + width of image b's rows only; every
         // operand index lies inside its slice for the strides given.
-        unsafe {
-            gemm::gemm(
-                s,
-                width,
-                c_n,
-                z_ptr.at(b * s * n + j0),
-                1,
-                n as isize,
-                false,
-                lhs.as_ptr(),
-                s as isize,
-                1,
-                filters.w.as_ptr().add(j0),
-                1,
-                n as isize,
-                0.0,
-                1.0,
-                false,
-                false,
-                false,
-                gemm::Parallelism::None,
-            );
-        }
+        unsafe { gemm_into([s, width, c_n], z_ptr.at(b * s * n + j0), n, false, lhs.as_ptr(), [1, s], filters.w.as_ptr().add(j0), n) };
     };
     for_each(b_n * blocks, b_n * s * c_n * n, &product);
 

@@ -333,29 +333,7 @@ fn conv3x3_chunked(
             let rhs = &filters.u[xi * c_n * k_n..(xi + 1) * c_n * k_n];
             // SAFETY: plane ξ of M is written by this task only; the operands are row-major with
             // the strides given, inside their slices.
-            unsafe {
-                gemm::gemm(
-                    tc,
-                    k_n,
-                    c_n,
-                    m_ptr.at(xi * tc * k_n),
-                    1,
-                    k_n as isize,
-                    false,
-                    lhs.as_ptr(),
-                    1,
-                    c_n as isize,
-                    rhs.as_ptr(),
-                    1,
-                    k_n as isize,
-                    0.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    gemm::Parallelism::None,
-                );
-            }
+            unsafe { gemm_into([tc, k_n, c_n], m_ptr.at(xi * tc * k_n), k_n, false, lhs.as_ptr(), [c_n, 1], rhs.as_ptr(), k_n) };
         };
         for_each(a * a, a * a * tc * c_n * k_n, &gemm_xi);
 
@@ -567,16 +545,7 @@ impl WeightCache {
         key: (u64, [usize; 2], Tile),
         make: impl FnOnce() -> Option<Filters>,
     ) -> Option<Arc<Filters>> {
-        if let Ok(map) = self.filters.lock()
-            && let Some(f) = map.get(&key)
-        {
-            return Some(f.clone());
-        }
-        let f = Arc::new(make()?);
-        if let Ok(mut map) = self.filters.lock() {
-            map.insert(key, f.clone());
-        }
-        Some(f)
+        cached(&self.filters, key, make)
     }
 
     /// The cached offset-major filters ([`crate::nn::upconv`]) for `key`, or `make()` stored
@@ -586,16 +555,7 @@ impl WeightCache {
         key: (u64, [usize; 2]),
         make: impl FnOnce() -> Option<crate::nn::upconv::OffsetFilters>,
     ) -> Option<Arc<crate::nn::upconv::OffsetFilters>> {
-        if let Ok(map) = self.offsets.lock()
-            && let Some(f) = map.get(&key)
-        {
-            return Some(f.clone());
-        }
-        let f = Arc::new(make()?);
-        if let Ok(mut map) = self.offsets.lock() {
-            map.insert(key, f.clone());
-        }
-        Some(f)
+        cached(&self.offsets, key, make)
     }
 
     /// How many filter banks it holds (Winograd and offset-major together).
@@ -605,6 +565,64 @@ impl WeightCache {
 
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+}
+
+/// `map[key]`, or `make()` stored under it (a poisoned lock only loses the caching).
+fn cached<K: std::hash::Hash + Eq, V>(map: &Mutex<HashMap<K, Arc<V>>>, key: K, make: impl FnOnce() -> Option<V>) -> Option<Arc<V>> {
+    if let Ok(map) = map.lock()
+        && let Some(f) = map.get(&key)
+    {
+        return Some(f.clone());
+    }
+    let f = Arc::new(make()?);
+    if let Ok(mut map) = map.lock() {
+        map.insert(key, f.clone());
+    }
+    Some(f)
+}
+
+/// `dst = lhs · rhs` (or `dst += lhs · rhs` with `accumulate`), one thread, for `[m, k] · [k, n]`
+/// with unit column strides in `dst` and `rhs` and the given row strides; `lhs` with any
+/// strides (`lhs[i, j]` at `i·lhs_rs + j·lhs_cs`).
+///
+/// # Safety
+/// Every index the shapes and strides reach must lie inside the buffers, and no other thread
+/// may touch the part of `dst` written.
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn gemm_into(
+    [m, n, k]: [usize; 3],
+    dst: *mut f32,
+    dst_rs: usize,
+    accumulate: bool,
+    lhs: *const f32,
+    [lhs_rs, lhs_cs]: [usize; 2],
+    rhs: *const f32,
+    rhs_rs: usize,
+) {
+    // SAFETY: the caller's contract.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst,
+            1,
+            dst_rs as isize,
+            accumulate,
+            lhs,
+            lhs_cs as isize,
+            lhs_rs as isize,
+            rhs,
+            1,
+            rhs_rs as isize,
+            if accumulate { 1.0 } else { 0.0 },
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        )
     }
 }
 
