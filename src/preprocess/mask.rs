@@ -63,14 +63,33 @@ fn median9(mut v: [u8; 9]) -> u8 {
     v[4]
 }
 
+/// The half-open rows `[r0, r1)` and columns `[c0, c1)` of the nonzero pixels' bounding box,
+/// grown by `margin` and clamped to the image; `None` for an all-zero image. A window filter
+/// whose output is 0 wherever its window holds only zeros needs to run inside it alone.
+fn support(mask: &Mask, margin: usize) -> Option<[usize; 4]> {
+    let (w, h) = (mask.width, mask.height);
+    let (mut r0, mut r1, mut c0, mut c1) = (usize::MAX, 0, usize::MAX, 0);
+    for (r, row) in mask.data.chunks_exact(w.max(1)).enumerate().take(h) {
+        let Some(first) = row.iter().position(|&v| v != 0) else { continue };
+        let last = row.iter().rposition(|&v| v != 0).unwrap_or(first);
+        r0 = r0.min(r);
+        r1 = r + 1;
+        c0 = c0.min(first);
+        c1 = c1.max(last + 1);
+    }
+    (r1 > 0).then(|| [r0.saturating_sub(margin), (r1 + margin).min(h), c0.saturating_sub(margin), (c1 + margin).min(w)])
+}
+
 /// `cv2.medianBlur(mask, 3)`: 3×3 median with the border replicated. Works on any 8-bit image.
+/// Computed inside the nonzero pixels' box grown by one (elsewhere every window is all zeros).
 pub fn median_3x3(mask: &Mask) -> Mask {
     let (w, h) = (mask.width, mask.height);
     let src = &mask.data;
     let mut out = vec![0u8; w * h];
-    for r in 0..h {
+    let Some([r0, r1, c0, c1]) = support(mask, 1) else { return Mask { width: w, height: h, data: out } };
+    for r in r0..r1 {
         let rows = [r.saturating_sub(1), r, (r + 1).min(h - 1)];
-        for c in 0..w {
+        for c in c0..c1 {
             let cols = [c.saturating_sub(1), c, (c + 1).min(w - 1)];
             let mut v = [0u8; 9];
             for (i, &rr) in rows.iter().enumerate() {
@@ -84,12 +103,15 @@ pub fn median_3x3(mask: &Mask) -> Mask {
     Mask { width: w, height: h, data: out }
 }
 
-/// Max over a window `[i - before, i + after]` along one axis, ignoring out-of-range samples.
-fn max_filter_1d(src: &[u8], n: usize, stride: usize, count: usize, step: usize, before: usize, after: usize) -> Vec<u8> {
+/// Max over a window `[i - before, i + after]` along one axis, ignoring out-of-range samples, for
+/// the samples `i in range` of each of `count` lines (`src[base + i·stride]`, `base = line·step`);
+/// the rest of the output is 0.
+#[allow(clippy::too_many_arguments)]
+fn max_filter_1d(src: &[u8], n: usize, stride: usize, lines: std::ops::Range<usize>, step: usize, range: std::ops::Range<usize>, before: usize, after: usize) -> Vec<u8> {
     let mut out = vec![0u8; src.len()];
-    for line in 0..count {
+    for line in lines {
         let base = line * step;
-        for i in 0..n {
+        for i in range.clone() {
             let lo = i.saturating_sub(before);
             let hi = (i + after).min(n - 1);
             let m = (lo..=hi).map(|k| src[base + k * stride]).max().unwrap_or(0);
@@ -100,11 +122,13 @@ fn max_filter_1d(src: &[u8], n: usize, stride: usize, count: usize, step: usize,
 }
 
 /// `cv2.dilate(mask, np.ones((5, 5)))`: 5×5 max with the anchor at the centre; pixels outside the
-/// image are ignored. This is the paper's post-processing dilation.
+/// image are ignored. This is the paper's post-processing dilation. Computed inside the nonzero
+/// pixels' box grown by two.
 pub fn dilate_5x5(mask: &Mask) -> Mask {
     let (w, h) = (mask.width, mask.height);
-    let horiz = max_filter_1d(&mask.data, w, 1, h, w, 2, 2);
-    let data = max_filter_1d(&horiz, h, w, w, 1, 2, 2);
+    let Some([r0, r1, c0, c1]) = support(mask, 2) else { return mask.clone() };
+    let horiz = max_filter_1d(&mask.data, w, 1, r0..r1, w, c0..c1, 2, 2);
+    let data = max_filter_1d(&horiz, h, w, c0..c1, 1, r0..r1, 2, 2);
     Mask { width: w, height: h, data }
 }
 
@@ -114,7 +138,7 @@ pub fn dilate_5x5(mask: &Mask) -> Mask {
 /// [`dilate_5x5`] as the paper describes.
 pub fn dilate_2x1_callss(mask: &Mask) -> Mask {
     let (w, h) = (mask.width, mask.height);
-    let data = max_filter_1d(&mask.data, h, w, w, 1, 1, 0);
+    let data = max_filter_1d(&mask.data, h, w, 0..w, 1, 0..h, 1, 0);
     Mask { width: w, height: h, data }
 }
 
@@ -218,6 +242,75 @@ mod tests {
         let d2 = dilate_2x1_callss(&m);
         assert_eq!(d2.count(), 2);
         assert!(d2.get(4, 4) && d2.get(5, 4));
+    }
+
+    /// The filters run inside the nonzero pixels' box; they equal whole-image filters written
+    /// out here (median with the border replicated, 5×5 max ignoring outside pixels) on 8-bit
+    /// images whose blobs touch each border, on a single pixel and on an empty image.
+    #[test]
+    fn windowed_filters_equal_whole_image_filters() {
+        fn whole_median(m: &Mask) -> Vec<u8> {
+            let (w, h) = (m.width() as isize, m.height() as isize);
+            let at = |r: isize, c: isize| m.data()[(r.clamp(0, h - 1) * w + c.clamp(0, w - 1)) as usize];
+            (0..h * w)
+                .map(|i| {
+                    let (r, c) = (i / w, i % w);
+                    let mut v: Vec<u8> = (-1..=1).flat_map(|dr| (-1..=1).map(move |dc| (dr, dc))).map(|(dr, dc)| at(r + dr, c + dc)).collect();
+                    v.sort();
+                    v[4]
+                })
+                .collect()
+        }
+        fn whole_dilate(m: &Mask) -> Vec<u8> {
+            let (w, h) = (m.width() as isize, m.height() as isize);
+            (0..h * w)
+                .map(|i| {
+                    let (r, c) = (i / w, i % w);
+                    let mut best = 0;
+                    for rr in (r - 2).max(0)..=(r + 2).min(h - 1) {
+                        for cc in (c - 2).max(0)..=(c + 2).min(w - 1) {
+                            best = best.max(m.data()[(rr * w + cc) as usize]);
+                        }
+                    }
+                    best
+                })
+                .collect()
+        }
+        let mut state = 7u64;
+        let mut next = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 33) as usize
+        };
+        let (w, h) = (23, 17);
+        let mut images = vec![vec![0u8; w * h]];
+        let mut single = vec![0u8; w * h];
+        single[5 * w + 9] = 200;
+        images.push(single);
+        for blob in 0..6 {
+            // A rectangle of noisy 8-bit values, each one touching another border.
+            let mut data = vec![0u8; w * h];
+            let (r0, c0) = match blob % 4 {
+                0 => (0, next() % 10),
+                1 => (next() % 8, 0),
+                2 => (h - 6, next() % 10),
+                _ => (next() % 8, w - 7),
+            };
+            for r in r0..(r0 + 6).min(h) {
+                for c in c0..(c0 + 7).min(w) {
+                    if next() % 4 != 0 {
+                        data[r * w + c] = (next() % 256) as u8;
+                    }
+                }
+            }
+            images.push(data);
+        }
+        for data in images {
+            let m = Mask::new(w, h, data).unwrap();
+            assert_eq!(median_3x3(&m).data(), &whole_median(&m)[..]);
+            assert_eq!(dilate_5x5(&m).data(), &whole_dilate(&m)[..]);
+            let post = Mask::new(w, h, whole_median(&m)).unwrap();
+            assert_eq!(postprocess(&m).data(), &whole_dilate(&post)[..]);
+        }
     }
 
     #[test]
