@@ -221,19 +221,9 @@ def timed(runs, f):
     return float(np.median(times)), min(times), max(times)
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--fixtures", default=os.environ.get("MF_REFERENCE_FIXTURES", "../shared/fixtures/reference"))
-    ap.add_argument("--runs", type=int, default=10)
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--skip-segnet", action="store_true")
-    args = ap.parse_args()
-    torch.set_num_threads(args.threads)
-    fx = args.fixtures
-    pose_sd = load_pth(os.path.join(fx, "maskedfusion_posenet.pth.gz"))
-    refine_sd = load_pth(os.path.join(fx, "refiner.pth.gz"))
-    seg_sd = load_pth(os.path.join(fx, "segnet.pth.gz"))
-
+def check_fixtures(fx, pose_sd, refine_sd, seg_sd):
+    """Max abs errors against the fixtures in `fx` (PoseNet, refiner, the estimate loop, SegNet);
+    exits when one is past the parity tolerance."""
     with torch.inference_mode():
         c = tensors(os.path.join(fx, "maskedfusion_posenet.safetensors"))
         obj = int(c["obj"][0, 0])
@@ -249,6 +239,24 @@ def main():
         errs["poses"] = check("poses_refined", torch.from_numpy(poses).float(), e["poses_refined"], 1e-4)
         s = tensors(os.path.join(fx, "segnet.safetensors"))
         errs["segnet"] = check("segnet logits", segnet(seg_sd, s["input"]), s["logits"], 5e-4)
+    return errs
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--fixtures", default=os.environ.get("MF_REFERENCE_FIXTURES", "../shared/fixtures/reference"))
+    ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--skip-segnet", action="store_true")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    fx = args.fixtures
+    pose_sd = load_pth(os.path.join(fx, "maskedfusion_posenet.pth.gz"))
+    refine_sd = load_pth(os.path.join(fx, "refiner.pth.gz"))
+    seg_sd = load_pth(os.path.join(fx, "segnet.pth.gz"))
+
+    with torch.inference_mode():
+        errs = check_fixtures(fx, pose_sd, refine_sd, seg_sd)
         print(json.dumps({"check": "fixtures", "max_abs_error": errs}))
 
         g = torch.Generator().manual_seed(0)

@@ -186,6 +186,14 @@ async fn segnet_flex() {
     segnet_matches_reference(Backend::Flex).await;
 }
 
+/// burn-flex with the host paths off (burn's own convolutions), as the native parity tests also
+/// run it: the two flex paths must each match the reference.
+#[wasm_bindgen_test]
+async fn segnet_flex_burn_conv() {
+    let _off = maskedfusion::nn::winograd::ModeGuard::new(maskedfusion::nn::winograd::Mode::Off);
+    segnet_matches_reference(Backend::Flex).await;
+}
+
 #[wasm_bindgen_test]
 async fn segnet_ndarray() {
     segnet_matches_reference(Backend::Ndarray).await;
