@@ -4,7 +4,7 @@
 //! PoseNet on a 120×160 crop, the full estimate (PoseNet + 4 refiner iterations), SegNet on
 //! 480×640; plus the lite preset, which the browser runs. `--crop` / `--seg` change the PoseNet
 //! crop and the SegNet input size (`tests/web_bench.rs` times the lite preset at 240×320 in the
-//! browser). Prints the median of N runs after 2 warm-ups, as JSON lines. `flex` runs the 3×3
+//! browser). Prints the median and the minimum of N runs after 2 warm-ups, as JSON lines. `flex` runs the 3×3
 //! convolutions through `nn::winograd` (as the pipeline does), `flex-burn-conv` through burn-flex's
 //! own convolution.
 
@@ -19,20 +19,21 @@ use std::time::Instant;
 #[global_allocator]
 static ALLOCATOR: maskedfusion::alloc::MiMalloc = maskedfusion::alloc::MiMalloc;
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
-}
-
-fn time(runs: usize, mut f: impl FnMut()) -> f64 {
+/// Median and minimum (ms) of `runs` timed calls after 2 warm-ups. On a shared machine the
+/// minimum is the steadier figure: interference only ever adds time.
+fn time(runs: usize, mut f: impl FnMut()) -> (f64, f64) {
     for _ in 0..2 {
         f();
     }
-    median((0..runs).map(|_| {
-        let t = Instant::now();
-        f();
-        t.elapsed().as_secs_f64() * 1000.0
-    }).collect())
+    let mut v: Vec<f64> = (0..runs.max(1))
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1000.0
+        })
+        .collect();
+    v.sort_by(|a, b| a.total_cmp(b));
+    (v[v.len() / 2], v[0])
 }
 
 fn bench(preset: &str, config: &NetConfig, backend: &str, device: &Device, runs: usize, crop: [usize; 2], seg: Option<[usize; 2]>) {
@@ -58,26 +59,26 @@ fn bench(preset: &str, config: &NetConfig, backend: &str, device: &Device, runs:
     };
     // As the pipeline's `Estimator` does: one Winograd filter cache for the (fixed) networks.
     let cache = winograd::WeightCache::new();
-    let posenet_ms = time(runs, || {
+    let (posenet_ms, posenet_min) = time(runs, || {
         winograd::with_cache(&cache, || estimate(&posenet, None, &input()).unwrap());
     });
-    let full_ms = time(runs, || {
+    let (full_ms, full_min) = time(runs, || {
         let refinement = Some(Refinement { refiner: &refiner, iterations: 4 });
         winograd::with_cache(&cache, || estimate(&posenet, refinement, &input()).unwrap());
     });
     let segnet_json = match seg {
         Some([sh, sw]) => {
             let seg_in: Vec<f32> = (0..3 * sh * sw).map(|i| ((i * 13) % 255) as f32 - 100.0).collect();
-            let seg_ms = time(runs.min(3), || {
+            let (seg_ms, seg_min) = time(runs.min(3), || {
                 let x = image_tensor(seg_in.clone(), 3, sh, sw, device).unwrap();
                 let _ = winograd::with_cache(&cache, || SegNet::labels(segnet.forward(x).unwrap()).into_data());
             });
-            format!(",\"segnet_{sh}x{sw}_ms\":{seg_ms:.1}")
+            format!(",\"segnet_{sh}x{sw}_ms\":{seg_ms:.1},\"segnet_{sh}x{sw}_min_ms\":{seg_min:.1}")
         }
         None => String::new(),
     };
     println!(
-        "{{\"preset\":\"{preset}\",\"backend\":\"{backend}\",\"posenet_{h}x{w}_ms\":{posenet_ms:.1},\"full_estimate_ms\":{full_ms:.1}{segnet_json}}}"
+        "{{\"preset\":\"{preset}\",\"backend\":\"{backend}\",\"posenet_{h}x{w}_ms\":{posenet_ms:.1},\"posenet_{h}x{w}_min_ms\":{posenet_min:.1},\"full_estimate_ms\":{full_ms:.1},\"full_estimate_min_ms\":{full_min:.1}{segnet_json}}}"
     );
 }
 
