@@ -6,9 +6,9 @@
 // Writes one JSON line per configuration (medians; the configurations take turns on each frame).
 // WebGPU here is SwiftShader (a software adapter): its figures say nothing about a real GPU.
 import { execFileSync } from 'node:child_process';
-import { existsSync } from 'node:fs';
+import { existsSync, mkdirSync } from 'node:fs';
 import { homedir } from 'node:os';
-import { join } from 'node:path';
+import { dirname, join } from 'node:path';
 import { openHarness, ROOT } from '../tests/js/harness.mjs';
 
 const args = process.argv.slice(2);
@@ -25,7 +25,11 @@ const cli = join(targetDir, 'release/maskedfusion');
 const objects = process.env.MF_OBJECTS ?? join(ROOT, '../shared/objects/lm');
 for (const preset of presets) {
   const out = join(ROOT, `.work/models/bench-${preset}.mfb`);
-  if (!existsSync(out)) execFileSync(cli, ['init-bundle', '--objects', objects, '--preset', preset, '--out', out], { stdio: 'ignore' });
+  if (!existsSync(out)) {
+    // A fresh clone has no .work/models yet.
+    mkdirSync(dirname(out), { recursive: true });
+    execFileSync(cli, ['init-bundle', '--objects', objects, '--preset', preset, '--out', out], { stdio: 'ignore' });
+  }
 }
 
 const h = await openHarness({ isolated: true });
