@@ -145,18 +145,29 @@ def matrix_quat(m):
     return q if q[0] >= 0 else -q
 
 
-def full_estimate(pose_sd, refine_sd, img, points, choose, obj, mask, iterations=4):
+def full_estimate(pose_sd, refine_sd, img, points, choose, obj, mask, iterations=4, trace=None):
+    """The LineMOD evaluation loop: (which_max, poses after each refiner iteration). A `trace`
+    dict also gets the fixture's intermediate values (pose_posenet, new_points, refiner_r,
+    refiner_t)."""
     pred_r, pred_t, pred_c, emb = posenet(pose_sd, img, points, choose, obj, mask)
     best = int(torch.argmax(pred_c[0, :, 0]))
     q = pred_r[0, best].double().numpy()
     q = q / np.linalg.norm(q)
     t = (points[0, best] + pred_t[0, best]).double().numpy()
+    if trace is not None:
+        trace.update(pose_posenet=np.concatenate([q, t]), new_points=[], refiner_r=[], refiner_t=[])
     poses = []
     for _ in range(iterations):
         r = quat_matrix(q)
-        new_points = (points - torch.from_numpy(t).float()) @ torch.from_numpy(r).float()
+        # T and R rounded to float32 as the reference does (then in the networks' dtype).
+        f32 = lambda a: torch.from_numpy(a).float().to(points.dtype)  # noqa: E731
+        new_points = (points - f32(t)) @ f32(r)
         r2, t2 = refiner(refine_sd, new_points, emb, obj)
         q2 = r2[0].double().numpy()
+        if trace is not None:
+            trace["new_points"].append(new_points[0].double().numpy())
+            trace["refiner_r"].append(q2 / np.linalg.norm(q2))
+            trace["refiner_t"].append(t2[0].double().numpy())
         m1 = np.eye(4)
         m1[:3, :3], m1[:3, 3] = r, t
         m2 = np.eye(4)

@@ -169,34 +169,18 @@ def main():
         save_file({"new_points": new_points, "emb": f32(emb), "obj": obj, "pred_r": f32(rr.numpy()), "pred_t": f32(rt.numpy())},
                   os.path.join(args.out, "refiner.safetensors"), meta)
 
-        # The estimate loop (the script's own, float64 throughout), with its intermediate values.
-        best = int(np.argmax(pred_c[0, :, 0]))
-        q = pred_r[0, best] / np.linalg.norm(pred_r[0, best])
-        tt = points[0, best].astype(np.float64) + pred_t[0, best]
-        pose_posenet = np.concatenate([q, tt])
-        emb32 = t64(f32(emb))
-        poses, news, refr, reft = [], [], [], []
-        for _ in range(4):
-            rm = ref.quat_matrix(q)
-            new = (points[0].astype(np.float64) - tt) @ rm
-            r2, t2 = ref.refiner(refine_sd, t64(new[None]), emb32, args.obj)
-            q2 = r2[0].numpy() / np.linalg.norm(r2[0].numpy())
-            m1, m2 = np.eye(4), np.eye(4)
-            m1[:3, :3], m1[:3, 3] = rm, tt
-            m2[:3, :3], m2[:3, 3] = ref.quat_matrix(q2), t2[0].numpy()
-            m = m1 @ m2
-            q, tt = ref.matrix_quat(m[:3, :3]), m[:3, 3].copy()
-            poses.append(np.concatenate([q, tt]))
-            news.append(new)
-            refr.append(q2)
-            reft.append(t2[0].numpy())
+        # The estimate loop (the baseline's, on the float64 networks), with its intermediate values.
+        trace = {}
+        best, poses = ref.full_estimate(pose_sd, refine_sd, t64(img), t64(points), torch.from_numpy(choose), args.obj, t64(mask), trace=trace)
+        q, tt = poses[-1][:4], poses[-1][4:]
         model_points = f32(rng.uniform(-0.05, 0.05, size=(1, POINTS, 3)))
         gt_r = random_rotation(rng)
         target = f32(model_points[0] @ gt_r.T + points[0].mean(0))[None]
         est = model_points[0].astype(np.float64) @ ref.quat_matrix(q).T + tt
         add = np.linalg.norm(est - target[0], axis=1).mean()
-        save_file({**inputs, "mask": mask, "which_max": np.array([best], dtype=np.int64), "pose_posenet": f32(pose_posenet),
-                   "poses_refined": f32(poses), "new_points": f32(news), "refiner_r": f32(refr), "refiner_t": f32(reft),
+        save_file({**inputs, "mask": mask, "which_max": np.array([best], dtype=np.int64), "pose_posenet": f32(trace["pose_posenet"]),
+                   "poses_refined": f32(poses), "new_points": f32(trace["new_points"]), "refiner_r": f32(trace["refiner_r"]),
+                   "refiner_t": f32(trace["refiner_t"]),
                    "final_q": f32(poses[-1][:4]), "final_t": f32(poses[-1][4:]), "model_points": model_points, "target": target,
                    "add_final": np.array([add], dtype=np.float32)},
                   os.path.join(args.out, "full_estimate.safetensors"), {**meta, "conf_margin": str(confidence_margin(pred_c))})
@@ -208,7 +192,8 @@ def main():
         for _ in range(200):
             rgb = rng.integers(0, 256, size=(3, sh, sw)).astype(np.uint8)
             seg_in = normalise(rgb)[None]
-            if pool_margin(seg_sd, t64(seg_in)) > POOL_MARGIN:
+            seg_margin = pool_margin(seg_sd, t64(seg_in))
+            if seg_margin > POOL_MARGIN:
                 break
         else:
             raise SystemExit(f"no SegNet input of {sh}x{sw} whose max-pools all have a margin above {POOL_MARGIN}")
@@ -218,7 +203,7 @@ def main():
         save_file({"rgb": rgb, "input": seg_in, "logits": f32(logits), "labels": logits.argmax(1).astype(np.int64), "label_margin": f32(margin)},
                   os.path.join(args.out, "segnet.safetensors"), {**meta, "min_top1_top2_margin": str(float(margin.min()))})
     print(f"wrote {args.out}: crop {h}x{w}, {args.valid} valid pixels wrap-padded to {POINTS}, SegNet {sh}x{sw}, "
-          f"which_max {best}, confidence margin {confidence_margin(pred_c):.3g}, SegNet pool margin {pool_margin(seg_sd, t64(seg_in)):.3g}")
+          f"which_max {best}, confidence margin {confidence_margin(pred_c):.3g}, SegNet pool margin {seg_margin:.3g}")
 
 
 if __name__ == "__main__":
