@@ -6,7 +6,9 @@
 //! crop and the SegNet input size (`tests/web_bench.rs` times the lite preset at 240×320 in the
 //! browser). Prints the median and the minimum of N runs after 2 warm-ups, as JSON lines. `flex` runs the 3×3
 //! convolutions through `nn::winograd` (as the pipeline does), `flex-burn-conv` through burn-flex's
-//! own convolution.
+//! own convolution. `--winograd-layers` times instead each 3×3 layer shape of the reference
+//! ResNet-18 (batch 2, 120×160 crop) through `nn::winograd` in square F4 tiles and in the tiles
+//! `winograd::choose` picks, alternating the two, as JSON lines.
 
 use burn::prelude::*;
 use maskedfusion::nn::estimate::{EstimateInput, Refinement, estimate, image_tensor};
@@ -82,11 +84,72 @@ fn bench(preset: &str, config: &NetConfig, backend: &str, device: &Device, runs:
     );
 }
 
+/// The reference ResNet-18's 3×3 stride-1 layers on a 120×160 crop, batch 2 (image and mask):
+/// `(channels, outputs, side [h, w], dilation, how many)`.
+const RESNET_LAYERS: [(usize, usize, [usize; 2], usize, usize); 8] = [
+    (64, 64, [30, 40], 1, 4),
+    (128, 128, [15, 20], 1, 3),
+    (128, 256, [15, 20], 1, 1),
+    (256, 256, [15, 20], 1, 1),
+    (256, 256, [15, 20], 2, 2),
+    (256, 512, [15, 20], 1, 1),
+    (512, 512, [15, 20], 1, 1),
+    (512, 512, [15, 20], 4, 2),
+];
+
+/// `--winograd-layers`: each layer in square F4 tiles against `winograd::choose`'s, alternating
+/// run by run so that a shared machine's drift hits both alike.
+fn winograd_layers(runs: usize) {
+    let mut s = 1u64;
+    let mut values = |n: usize| -> Vec<f32> {
+        (0..n)
+            .map(|_| {
+                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((s >> 40) as f32 / (1u64 << 24) as f32).max(0.0)
+            })
+            .collect()
+    };
+    let (mut total_f4, mut total_chosen) = (0.0, 0.0);
+    for (c, k, [h, w], d, count) in RESNET_LAYERS {
+        let x = values(2 * c * h * w);
+        let weight: Vec<f32> = values(k * c * 9).into_iter().map(|v| (v - 0.5) * 0.05).collect();
+        let geometry = winograd::Conv3x3 { padding: [d; 4], dilation: [d, d] };
+        let Some(chosen) = winograd::choose(c, k, [d, d], [h, w], winograd::Tile::F5) else { continue };
+        let plans = [[winograd::Tile::F4; 2], chosen].map(|tiles| winograd::Filters::with_tiles(&weight, k, c, tiles).expect("filters"));
+        let mut times = [Vec::new(), Vec::new()];
+        for run in 0..runs.max(1) + 2 {
+            for (i, filters) in plans.iter().enumerate() {
+                let t = Instant::now();
+                let y = winograd::conv3x3(&x, [2, c, h, w], filters, None, geometry).expect("conv");
+                std::hint::black_box(y);
+                if run >= 2 {
+                    times[i].push(t.elapsed().as_secs_f64() * 1000.0);
+                }
+            }
+        }
+        let [f4, best] = times.map(|mut v| {
+            v.sort_by(|a, b| a.total_cmp(b));
+            (v[v.len() / 2], v[0])
+        });
+        total_f4 += f4.0 * count as f64;
+        total_chosen += best.0 * count as f64;
+        println!(
+            "{{\"layer\":\"{c}->{k} {h}x{w} d{d}\",\"count\":{count},\"tiles\":\"{chosen:?}\",\"f4_ms\":{:.2},\"f4_min_ms\":{:.2},\"chosen_ms\":{:.2},\"chosen_min_ms\":{:.2}}}",
+            f4.0, f4.1, best.0, best.1
+        );
+    }
+    println!("{{\"resnet_3x3_per_pass_f4_ms\":{total_f4:.1},\"resnet_3x3_per_pass_chosen_ms\":{total_chosen:.1}}}");
+}
+
 fn main() {
     #[cfg(feature = "native")]
     maskedfusion::alloc::keep_freed_memory();
     let args: Vec<String> = std::env::args().collect();
     let runs = args.iter().position(|a| a == "--runs").and_then(|i| args.get(i + 1)).and_then(|s| s.parse().ok()).unwrap_or(10);
+    if args.iter().any(|a| a == "--winograd-layers") {
+        winograd_layers(runs);
+        return;
+    }
     let only: Vec<&str> =
         args.iter().map(String::as_str).filter(|a| ["ndarray", "flex", "flex-burn-conv"].contains(a)).collect();
     let presets = args.iter().any(|a| a == "--lite-only");

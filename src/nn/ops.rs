@@ -342,7 +342,7 @@ pub fn max_unpool2x2(values: Tensor<4>, indices: Tensor<4, Int>) -> Tensor<4> {
 /// Winograd enabled ([`crate::nn::winograd::set_mode`]). Everything else (training, ndarray,
 /// WebGPU, other kernels) is burn's own convolution.
 pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
-    conv2d_capped(conv, x, crate::nn::winograd::Tile::F4)
+    conv2d_capped(conv, x, crate::nn::winograd::Tile::F5)
 }
 
 /// [`conv2d`] with Winograd tiles no larger than `max` (F2's rounding error is a few times
@@ -447,16 +447,16 @@ fn winograd_plan(conv: &Conv2d, x: &Tensor<4>, max: crate::nn::winograd::Tile) -
         return None;
     }
     let output = geometry.output_size(shape[2], shape[3])?;
-    let tile = match mode {
-        winograd::Mode::Always(tile) => tile,
+    let tiles = match mode {
+        winograd::Mode::Always(tile) => [tile; 2],
         _ => winograd::choose(c, k, conv.dilation, output, max)?,
     };
     let make = || {
         let w = conv.weight.val().into_data().try_into_vec::<f32>().ok()?;
-        Filters::new(&w, k, c, tile)
+        Filters::with_tiles(&w, k, c, tiles)
     };
     let filters = match winograd::active_cache() {
-        Some(cache) => cache.get_or_insert((conv.weight.id.val(), [k, c], tile), make)?,
+        Some(cache) => cache.get_or_insert((conv.weight.id.val(), [k, c], tiles), make)?,
         None => std::sync::Arc::new(make()?),
     };
     let bias = match &conv.bias {

@@ -6,7 +6,9 @@
 //! reach ~117. Winograd's minimal filtering F(m×m, 3×3) (Lavin & Gray, CVPR 2016) does the same
 //! convolution with `(m+2)²/(9m²)` of the multiplications (0.44 for m = 2, 0.25 for m = 4), as
 //! `(m+2)²` independent gemms `[tiles, C] · [C, K]`, between a cheap input transform and an output
-//! transform that are linear passes over the data.
+//! transform that are linear passes over the data. Tiles need not be square: F(m×n, 3×3) applies
+//! F(m, 3) along the rows and F(n, 3) along the columns, so each axis takes the tile that wastes
+//! least of it (F(5, 3) fits a dilation-4 phase of 5 columns with no overhang).
 //!
 //! Dilation `d` is handled without zero-stuffing: the outputs of one tile are `d` apart, so each
 //! tile reads an `(m+2)×(m+2)` input patch on the dilated grid. Padding reads zeros.
@@ -23,8 +25,9 @@ use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::{Arc, Mutex};
 use std::task::{Context, Poll};
 
-/// Output tile size `m` of F(m×m, 3×3).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+/// Output tile size `m` of F(m, 3) along one axis; a 2-D tile is one per axis (rows, columns),
+/// F(m×n, 3×3) = F(m, 3) ⊗ F(n, 3).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Tile {
     /// F(2×2, 3×3): 4×4 input tiles, 16 gemms, transforms with coefficients 0, ±1, ±½ only
     /// (all exact in binary).
@@ -32,6 +35,11 @@ pub enum Tile {
     /// F(4×4, 3×3): 6×6 input tiles, 36 gemms, coefficients up to 8 and 1/24: 2.25× fewer
     /// multiplications than F2 with a few times its rounding error.
     F4,
+    /// F(5, 3): 7 inputs per axis, points 0, ±1, ±2, ½ and ∞. Along an axis of 15 or 30 outputs,
+    /// or a dilation-4 phase of 5, it wastes no output where F4's last tile would hang over, and
+    /// its rounding error is about 1.6 times F4's (rms, 512 post-ReLU channels in a float32 model of
+    /// the transforms).
+    F5,
 }
 
 impl Tile {
@@ -39,6 +47,7 @@ impl Tile {
         match self {
             Tile::F2 => 2,
             Tile::F4 => 4,
+            Tile::F5 => 5,
         }
     }
     fn alpha(self) -> usize {
@@ -49,6 +58,7 @@ impl Tile {
         match self {
             Tile::F2 => &BT2,
             Tile::F4 => &BT4,
+            Tile::F5 => &BT5,
         }
     }
     /// `G` (α×3, row-major).
@@ -56,6 +66,7 @@ impl Tile {
         match self {
             Tile::F2 => &G2,
             Tile::F4 => &G4,
+            Tile::F5 => &G5,
         }
     }
     /// `Aᵀ` (m×α, row-major).
@@ -63,6 +74,7 @@ impl Tile {
         match self {
             Tile::F2 => &AT2,
             Tile::F4 => &AT4,
+            Tile::F5 => &AT5,
         }
     }
 }
@@ -114,52 +126,89 @@ const AT4: [f32; 24] = [
     0.0, 1.0, -1.0, 8.0, -8.0, 1.0,
 ];
 
-/// A 3×3 filter bank in the Winograd domain: `U[ξ] = G g Gᵀ` as `[α², C, K]` (each `ξ` a
-/// row-major `[C, K]` gemm right-hand side).
+// F(5, 3) with interpolation points 0, 1, −1, 2, −2, ½ and ∞ (Toom–Cook: `Aᵀ` holds the
+// points' powers, `G` the Lagrange weights 1/∏(pⱼ − pₗ), `Bᵀ` solves Aᵀ(Gg ⊙ Bᵀd) = g ⋆ d;
+// derived in exact rational arithmetic).
+#[rustfmt::skip]
+const BT5: [f32; 49] = [
+    -2.0,  4.0,  2.5, -5.0, -0.5, 1.0, 0.0,
+     0.0,  2.0, -2.0, -4.5,  0.5, 1.0, 0.0,
+     0.0, -2.0,  6.0, -3.5, -1.5, 1.0, 0.0,
+     0.0,  1.0, -1.5, -2.0,  1.5, 1.0, 0.0,
+     0.0, -1.0,  2.5,  0.0, -2.5, 1.0, 0.0,
+     0.0,  4.0,  0.0, -5.0,  0.0, 1.0, 0.0,
+     0.0, -2.0,  4.0,  2.5, -5.0, -0.5, 1.0,
+];
+#[rustfmt::skip]
+const G5: [f32; 21] = [
+    -1.0 / 2.0,    0.0,          0.0,
+    -1.0 / 3.0,   -1.0 / 3.0,   -1.0 / 3.0,
+     1.0 / 9.0,   -1.0 / 9.0,    1.0 / 9.0,
+     1.0 / 36.0,   1.0 / 18.0,   1.0 / 9.0,
+    -1.0 / 60.0,   1.0 / 30.0,  -1.0 / 15.0,
+    32.0 / 45.0,  16.0 / 45.0,   8.0 / 45.0,
+     0.0,          0.0,          1.0,
+];
+#[rustfmt::skip]
+const AT5: [f32; 35] = [
+    1.0, 1.0,  1.0,  1.0,  1.0, 1.0,        0.0,
+    0.0, 1.0, -1.0,  2.0, -2.0, 0.5,        0.0,
+    0.0, 1.0,  1.0,  4.0,  4.0, 0.25,       0.0,
+    0.0, 1.0, -1.0,  8.0, -8.0, 0.125,      0.0,
+    0.0, 1.0,  1.0, 16.0, 16.0, 0.0625,     1.0,
+];
+
+/// A 3×3 filter bank in the Winograd domain: `U[ξ] = G_r g G_cᵀ` as `[α_r·α_c, C, K]` (each `ξ`
+/// a row-major `[C, K]` gemm right-hand side), for `tiles` = (rows, columns).
 #[derive(Debug)]
 pub struct Filters {
-    tile: Tile,
+    tiles: [Tile; 2],
     channels: usize,
     outputs: usize,
     u: Vec<f32>,
 }
 
 impl Filters {
-    /// Transforms `weight: [K, C, 3, 3]` (PyTorch layout, row-major).
+    /// Transforms `weight: [K, C, 3, 3]` (PyTorch layout, row-major) for square `tile`s.
     pub fn new(weight: &[f32], outputs: usize, channels: usize, tile: Tile) -> Option<Self> {
+        Self::with_tiles(weight, outputs, channels, [tile, tile])
+    }
+
+    /// [`Filters::new`] for F(m×n, 3×3), `tiles` = (rows, columns).
+    pub fn with_tiles(weight: &[f32], outputs: usize, channels: usize, tiles: [Tile; 2]) -> Option<Self> {
         if weight.len() != outputs * channels * 9 || outputs == 0 || channels == 0 {
             return None;
         }
-        let a = tile.alpha();
-        let g = tile.g();
+        let [ar, ac] = tiles.map(Tile::alpha);
+        let [gr, gc] = tiles.map(Tile::g);
         let (c_n, k_n) = (channels, outputs);
-        let mut u = vec![0.0f32; a * a * c_n * k_n];
+        let mut u = vec![0.0f32; ar * ac * c_n * k_n];
         let u_ptr = SharedMut(u.as_mut_ptr());
         // Input channel c owns u[ξ][c][..] for every ξ; looping over k innermost keeps those
         // writes contiguous (the transposed order cost ~0.8 s on the reference widths).
         let channel = |c: usize| {
-            let mut gg = [0.0f32; 18];
+            let mut gg = [0.0f32; 21];
             for k in 0..k_n {
                 let w = &weight[(k * c_n + c) * 9..(k * c_n + c) * 9 + 9];
-                // gg = G · w (α×3)
-                for i in 0..a {
+                // gg = G_r · w (α_r×3)
+                for i in 0..ar {
                     for j in 0..3 {
-                        gg[i * 3 + j] = (0..3).map(|r| g[i * 3 + r] * w[r * 3 + j]).sum();
+                        gg[i * 3 + j] = (0..3).map(|r| gr[i * 3 + r] * w[r * 3 + j]).sum();
                     }
                 }
-                // U = gg · Gᵀ (α×α)
-                for i in 0..a {
-                    for j in 0..a {
-                        let v: f32 = (0..3).map(|r| gg[i * 3 + r] * g[j * 3 + r]).sum();
+                // U = gg · G_cᵀ (α_r×α_c)
+                for i in 0..ar {
+                    for j in 0..ac {
+                        let v: f32 = (0..3).map(|r| gg[i * 3 + r] * gc[j * 3 + r]).sum();
                         // SAFETY: index inside u; row (ξ, c) is written by this task only.
-                        unsafe { *u_ptr.at(((i * a + j) * c_n + c) * k_n + k) = v };
+                        unsafe { *u_ptr.at(((i * ac + j) * c_n + c) * k_n + k) = v };
                     }
                 }
             }
         };
-        for_each(c_n, c_n * k_n * a * (3 * 3 + 3 * a), &channel);
+        for_each(c_n, c_n * k_n * ar * (3 * 3 + 3 * ac), &channel);
         Some(Self {
-            tile,
+            tiles,
             channels,
             outputs,
             u,
@@ -244,12 +293,12 @@ fn conv3x3_chunked(
         return None;
     }
     let [oh, ow] = geometry.output_size(h, w)?;
-    let tile = filters.tile;
-    let (m, a) = (tile.m(), tile.alpha());
+    let [mr, mc] = filters.tiles.map(Tile::m);
+    let [ar, ac] = filters.tiles.map(Tile::alpha);
     let [pt, pl, _, _] = geometry.padding;
     let [dh, dw] = geometry.dilation;
-    let rows = axis_tiles(oh, dh, m);
-    let cols = axis_tiles(ow, dw, m);
+    let rows = axis_tiles(oh, dh, mr);
+    let cols = axis_tiles(ow, dw, mc);
     let per_image = rows.len() * cols.len();
     let t_n = b_n * per_image;
 
@@ -264,37 +313,37 @@ fn conv3x3_chunked(
     let y_ptr = SharedMut(yt.as_mut_ptr());
     // Tiles go through in chunks, so that V and M stay within MAX_PLANES_FLOATS (a 480×640
     // reference SegNet layer would otherwise hold 300 MB of them).
-    let chunk = (max_floats / (a * a * c_n.max(k_n))).clamp(1, t_n);
+    let chunk = (max_floats / (ar * ac * c_n.max(k_n))).clamp(1, t_n);
     for t0 in (0..t_n).step_by(chunk) {
         let tc = chunk.min(t_n - t0);
-        // Input transform: V[ξ][t][c] = (Bᵀ d B)[ξ] for the α×α patch d of tile t0 + t.
-        let v = buffer(&mut buffers.v, a * a * tc * c_n);
+        // Input transform: V[ξ][t][c] = (B_rᵀ d B_c)[ξ] for the α_r×α_c patch d of tile t0 + t.
+        let v = buffer(&mut buffers.v, ar * ac * tc * c_n);
         let v_ptr = SharedMut(v.as_mut_ptr());
-        let bt = tile.bt();
+        let [btr, btc] = filters.tiles.map(Tile::bt);
         let input_tile = |t: usize, scratch: &mut [f32]| {
             let (b, rest) = ((t0 + t) / per_image, (t0 + t) % per_image);
             let (y0, _) = rows[rest / cols.len()];
             let (x0, _) = cols[rest % cols.len()];
             let image = &xt[b * c_n * h * w..(b + 1) * c_n * h * w];
-            // scratch: tmp [α][α][C] = Bᵀ · d (rows), computed column by column of d.
-            let tmp = &mut scratch[..a * a * c_n];
+            // scratch: tmp [α_r][α_c][C] = B_rᵀ · d (rows), computed column by column of d.
+            let tmp = &mut scratch[..ar * ac * c_n];
             tmp.fill(0.0);
-            for r in 0..a {
+            for r in 0..ar {
                 let iy = (y0 + dh * r) as isize - pt as isize;
                 if iy < 0 || iy >= h as isize {
                     continue;
                 }
-                for s in 0..a {
+                for s in 0..ac {
                     let ix = (x0 + dw * s) as isize - pl as isize;
                     if ix < 0 || ix >= w as isize {
                         continue;
                     }
                     let off = (iy as usize * w + ix as usize) * c_n;
                     let px = &image[off..off + c_n];
-                    for i in 0..a {
-                        let coef = bt[i * a + r];
+                    for i in 0..ar {
+                        let coef = btr[i * ar + r];
                         if coef != 0.0 {
-                            let dst = &mut tmp[(i * a + s) * c_n..(i * a + s + 1) * c_n];
+                            let dst = &mut tmp[(i * ac + s) * c_n..(i * ac + s + 1) * c_n];
                             for (d, &p) in dst.iter_mut().zip(px.iter()) {
                                 *d += coef * p;
                             }
@@ -302,18 +351,18 @@ fn conv3x3_chunked(
                     }
                 }
             }
-            // V[i][j] = Σ_s tmp[i][s] · Bᵀ[j][s]
-            for i in 0..a {
-                for j in 0..a {
-                    let xi = i * a + j;
+            // V[i][j] = Σ_s tmp[i][s] · B_cᵀ[j][s]
+            for i in 0..ar {
+                for j in 0..ac {
+                    let xi = i * ac + j;
                     // SAFETY: tile t owns row t of every ξ plane; no other task writes it.
                     let dst =
                         unsafe { std::slice::from_raw_parts_mut(v_ptr.at((xi * tc + t) * c_n), c_n) };
                     dst.fill(0.0);
-                    for s in 0..a {
-                        let coef = bt[j * a + s];
+                    for s in 0..ac {
+                        let coef = btc[j * ac + s];
                         if coef != 0.0 {
-                            let src = &tmp[(i * a + s) * c_n..(i * a + s + 1) * c_n];
+                            let src = &tmp[(i * ac + s) * c_n..(i * ac + s + 1) * c_n];
                             for (d, &p) in dst.iter_mut().zip(src) {
                                 *d += coef * p;
                             }
@@ -322,11 +371,11 @@ fn conv3x3_chunked(
                 }
             }
         };
-        let scratch_len = a * a * c_n;
-        for_each_chunk(tc, scratch_len, tc * a * a * c_n * a, &input_tile);
+        let scratch_len = ar * ac * c_n;
+        for_each_chunk(tc, scratch_len, tc * ar * ac * c_n * (ar + ac) / 2, &input_tile);
 
-        // α² gemms: M[ξ] = V[ξ] · U[ξ], [T, C]·[C, K].
-        let mm = buffer(&mut buffers.m, a * a * tc * k_n);
+        // α_r·α_c gemms: M[ξ] = V[ξ] · U[ξ], [T, C]·[C, K].
+        let mm = buffer(&mut buffers.m, ar * ac * tc * k_n);
         let m_ptr = SharedMut(mm.as_mut_ptr());
         let gemm_xi = |xi: usize| {
             let lhs = &v[xi * tc * c_n..(xi + 1) * tc * c_n];
@@ -335,24 +384,24 @@ fn conv3x3_chunked(
             // the strides given, inside their slices.
             unsafe { gemm_into([tc, k_n, c_n], m_ptr.at(xi * tc * k_n), k_n, false, lhs.as_ptr(), [c_n, 1], rhs.as_ptr(), k_n) };
         };
-        for_each(a * a, a * a * tc * c_n * k_n, &gemm_xi);
+        for_each(ar * ac, ar * ac * tc * c_n * k_n, &gemm_xi);
 
-        // Output transform: Y = Aᵀ M A per tile, into NHWC (NCHW below).
-        let at = tile.at();
+        // Output transform: Y = A_rᵀ M A_c per tile, into NHWC (NCHW below).
+        let [atr, atc] = filters.tiles.map(Tile::at);
         let output_tile = |t: usize, scratch: &mut [f32]| {
             let (b, rest) = ((t0 + t) / per_image, (t0 + t) % per_image);
             let (y0, ny) = rows[rest / cols.len()];
             let (x0, nx) = cols[rest % cols.len()];
-            // tmp [m][α][K] = Aᵀ · M (rows)
-            let (tmp, out) = scratch.split_at_mut(m * a * k_n);
+            // tmp [m_r][α_c][K] = A_rᵀ · M (rows)
+            let (tmp, out) = scratch.split_at_mut(mr * ac * k_n);
             tmp.fill(0.0);
-            for r in 0..a {
-                for s in 0..a {
-                    let src = &mm[((r * a + s) * tc + t) * k_n..((r * a + s) * tc + t + 1) * k_n];
-                    for i in 0..m {
-                        let coef = at[i * a + r];
+            for r in 0..ar {
+                for s in 0..ac {
+                    let src = &mm[((r * ac + s) * tc + t) * k_n..((r * ac + s) * tc + t + 1) * k_n];
+                    for i in 0..mr {
+                        let coef = atr[i * ar + r];
                         if coef != 0.0 {
-                            let dst = &mut tmp[(i * a + s) * k_n..(i * a + s + 1) * k_n];
+                            let dst = &mut tmp[(i * ac + s) * k_n..(i * ac + s + 1) * k_n];
                             for (d, &p) in dst.iter_mut().zip(src) {
                                 *d += coef * p;
                             }
@@ -367,10 +416,10 @@ fn conv3x3_chunked(
                         Some(bias) => out.copy_from_slice(bias),
                         None => out.fill(0.0),
                     }
-                    for s in 0..a {
-                        let coef = at[j * a + s];
+                    for s in 0..ac {
+                        let coef = atc[j * ac + s];
                         if coef != 0.0 {
-                            let src = &tmp[(i * a + s) * k_n..(i * a + s + 1) * k_n];
+                            let src = &tmp[(i * ac + s) * k_n..(i * ac + s + 1) * k_n];
                             for (d, &p) in out.iter_mut().zip(src) {
                                 *d += coef * p;
                             }
@@ -385,7 +434,7 @@ fn conv3x3_chunked(
                 }
             }
         };
-        for_each_chunk(tc, m * a * k_n + k_n, tc * a * a * k_n * m, &output_tile);
+        for_each_chunk(tc, mr * ac * k_n + k_n, tc * ar * ac * k_n * (mr + mc) / 2, &output_tile);
     }
 
     let mut y = vec![0.0f32; b_n * k_n * oh * ow];
@@ -530,7 +579,7 @@ unsafe fn run_range_avx2<F: Fn(usize, &mut [f32])>(
 /// filters it caches must not change while it is in use (the estimator's do not).
 #[derive(Debug, Default)]
 pub struct WeightCache {
-    filters: Mutex<HashMap<(u64, [usize; 2], Tile), Arc<Filters>>>,
+    filters: Mutex<HashMap<(u64, [usize; 2], [Tile; 2]), Arc<Filters>>>,
     offsets: Mutex<HashMap<(u64, [usize; 2]), Arc<crate::nn::upconv::OffsetFilters>>>,
 }
 
@@ -542,7 +591,7 @@ impl WeightCache {
     /// The cached filters for `key`, or `make()` stored under it.
     pub fn get_or_insert(
         &self,
-        key: (u64, [usize; 2], Tile),
+        key: (u64, [usize; 2], [Tile; 2]),
         make: impl FnOnce() -> Option<Filters>,
     ) -> Option<Arc<Filters>> {
         cached(&self.filters, key, make)
@@ -633,7 +682,7 @@ pub enum Mode {
     Off,
     /// Per layer, by shape ([`choose`]): the default.
     Auto,
-    /// One tile size for every eligible layer.
+    /// One square tile size for every eligible layer.
     Always(Tile),
 }
 
@@ -645,6 +694,7 @@ pub fn set_mode(mode: Mode) {
             Mode::Auto => 1,
             Mode::Always(Tile::F2) => 2,
             Mode::Always(Tile::F4) => 4,
+            Mode::Always(Tile::F5) => 5,
         },
         Ordering::Relaxed,
     );
@@ -659,6 +709,7 @@ pub fn mode() -> Mode {
         0 => Mode::Off,
         2 => Mode::Always(Tile::F2),
         4 => Mode::Always(Tile::F4),
+        5 => Mode::Always(Tile::F5),
         _ => Mode::Auto,
     }
 }
@@ -684,36 +735,54 @@ impl Drop for ModeGuard {
     }
 }
 
-/// The tile size [`Mode::Auto`] picks for `channels → outputs` at `dilation` with an
-/// `output` map of `[oh, ow]`, or `None` for burn-flex's own convolution. Measured per layer
+/// The tiles (rows, columns) [`Mode::Auto`] picks for `channels → outputs` at `dilation` with
+/// an `output` map of `[oh, ow]`, or `None` for burn-flex's own convolution. Measured per layer
 /// (batch 2, the reference and lite layers, with the CLI's allocator; `cargo bench --bench
 /// networks` compares whole networks):
 /// * layers of at most 8 channels in or out (SegNet's first blocks) are faster in burn-flex's
 ///   direct paths: transforms cost as much as their few multiplications;
-/// * otherwise F4, unless its tiles waste so much of a small or finely dilated map that it does
-///   not need 20 % fewer multiplications than F2 ([`tile_cost`]), or the caller caps it at
+/// * otherwise F4 × F4, unless its tiles waste so much of a small or finely dilated map that it
+///   does not need 20 % fewer multiplications than F2 ([`tile_cost`]), or the caller caps it at
 ///   `max` = F2. On a 2-core AVX2 machine: the reference's dilation-4 layer (512 → 512, 15×20
 ///   outputs, phases of 4×5; cost ratio 0.75) 18.4 ms in F4 against 21.6 in F2; the lite
-///   layer on an 8×8 map (phases of 2×2; ratio 2.25) 0.78 against 0.39 ms.
-pub fn choose(channels: usize, outputs: usize, dilation: [usize; 2], output: [usize; 2], max: Tile) -> Option<Tile> {
+///   layer on an 8×8 map (phases of 2×2; ratio 2.25) 0.78 against 0.39 ms;
+/// * with `max` = F5, each axis of an F4 choice takes F5 where that needs at most 80 % of F4's
+///   multiplications along it ([`axis_cost`]): the phases of 5 columns of a 15×20 map at
+///   dilation 4 (one tile of 7 inputs against two of 6: 58 %) and of 10 at dilation 2 (78 %).
+///   On this project's 2-core AVX-512 machine (`cargo bench --bench networks --
+///   --winograd-layers`, minimum of 30 alternating runs): the reference's dilation-4 layer
+///   27.6 → 19.8 ms, the dilation-2 layer 10.1 → 9.0 ms. The 15 rows of an undilated 15×20 map
+///   (three tiles of 7 against four of 6: 88 %) gained nothing measurable, so they keep F4 and
+///   its smaller rounding error.
+pub fn choose(channels: usize, outputs: usize, dilation: [usize; 2], output: [usize; 2], max: Tile) -> Option<[Tile; 2]> {
     if channels.min(outputs) <= 8 {
         return None;
     }
     if max == Tile::F2 {
-        return Some(Tile::F2);
+        return Some([Tile::F2; 2]);
     }
-    let f4 = tile_cost(Tile::F4, output, dilation) as f64;
-    let f2 = tile_cost(Tile::F2, output, dilation) as f64;
-    Some(if f4 <= 0.8 * f2 { Tile::F4 } else { Tile::F2 })
+    let f4 = tile_cost([Tile::F4; 2], output, dilation) as f64;
+    let f2 = tile_cost([Tile::F2; 2], output, dilation) as f64;
+    if f4 > 0.8 * f2 {
+        return Some([Tile::F2; 2]);
+    }
+    let axis = |i: usize| {
+        let f5 = axis_cost(Tile::F5, output[i], dilation[i]) as f64;
+        let f4 = axis_cost(Tile::F4, output[i], dilation[i]) as f64;
+        if max >= Tile::F5 && f5 <= 0.8 * f4 { Tile::F5 } else { Tile::F4 }
+    };
+    Some([axis(0), axis(1)])
 }
 
-/// Multiplications per channel pair of a convolution to `output` in `tile`s: the tile count
-/// (each dilation phase cut into runs of `m`, see [`axis_tiles`]) times `α²`.
-fn tile_cost(tile: Tile, output: [usize; 2], dilation: [usize; 2]) -> usize {
-    let m = tile.m();
-    let rows = axis_tiles(output[0], dilation[0], m).len();
-    let cols = axis_tiles(output[1], dilation[1], m).len();
-    rows * cols * tile.alpha() * tile.alpha()
+/// Inputs along one axis of `out` outputs at `dilation` in `tile`s: tiles (each dilation phase
+/// cut into runs of `m`, see [`axis_tiles`]) times `α`.
+fn axis_cost(tile: Tile, out: usize, dilation: usize) -> usize {
+    axis_tiles(out, dilation, tile.m()).len() * tile.alpha()
+}
+
+/// Multiplications per channel pair of a convolution to `output` in `tiles` (rows, columns).
+fn tile_cost(tiles: [Tile; 2], output: [usize; 2], dilation: [usize; 2]) -> usize {
+    axis_cost(tiles[0], output[0], dilation[0]) * axis_cost(tiles[1], output[1], dilation[1])
 }
 
 thread_local! {
@@ -835,20 +904,23 @@ mod tests {
             ([1, 1, 3, 3], 1, [0, 0, 0, 0], [1, 1]),
             ([1, 2, 2, 2], 2, [4, 4, 4, 4], [4, 4]),
         ];
-        for tile in [Tile::F2, Tile::F4] {
+        let tilings = [[Tile::F2; 2], [Tile::F4; 2], [Tile::F5; 2], [Tile::F4, Tile::F5], [Tile::F5, Tile::F2]];
+        for tile in tilings {
             for (i, &(shape, k_n, padding, dilation)) in cases.iter().enumerate() {
                 let g = Conv3x3 { padding, dilation };
                 let x = values(shape.iter().product(), i as u64);
                 let w = values(k_n * shape[1] * 9, 100 + i as u64);
                 let bias = values(k_n, 200 + i as u64);
-                let filters = Filters::new(&w, k_n, shape[1], tile).unwrap();
+                let filters = Filters::with_tiles(&w, k_n, shape[1], tile).unwrap();
                 let bias_opt = (i % 2 == 0).then_some(&bias[..]);
                 let truth = direct(&x, shape, &w, k_n, bias_opt, g);
                 // One chunk of tiles, and chunks of one tile each.
                 let (y, out) = conv3x3(&x, shape, &filters, bias_opt, g).unwrap();
                 let (y1, _) = conv3x3_chunked(&x, shape, &filters, bias_opt, g, 1).unwrap();
+                // F5's rounding error is about twice F4's (a wrong transform is off by O(1)).
+                let tolerance = if tile.contains(&Tile::F5) { 5e-5 } else { 2e-5 };
                 let chunked = y1.iter().zip(&truth).map(|(a, b)| (*a as f64 - b).abs()).fold(0.0, f64::max);
-                assert!(chunked < 2e-5, "{tile:?} case {i}, one tile per chunk: max error {chunked}");
+                assert!(chunked < tolerance, "{tile:?} case {i}, one tile per chunk: max error {chunked}");
                 let [oh, ow] = g.output_size(shape[2], shape[3]).unwrap();
                 assert_eq!(out, [shape[0], k_n, oh, ow]);
                 let worst = y
@@ -856,7 +928,7 @@ mod tests {
                     .zip(&truth)
                     .map(|(a, b)| (*a as f64 - b).abs())
                     .fold(0.0, f64::max);
-                assert!(worst < 2e-5, "{tile:?} case {i}: max error {worst}");
+                assert!(worst < tolerance, "{tile:?} case {i}: max error {worst}");
             }
         }
     }
@@ -897,19 +969,30 @@ mod tests {
     #[test]
     fn choose_weighs_the_tiles_wasted_on_each_phase() {
         // The reference's dilation-4 layer: 15×20 outputs, phases of 4×5.
-        assert_eq!(tile_cost(Tile::F2, [15, 20], [4, 4]), 8 * 12 * 16);
-        assert_eq!(tile_cost(Tile::F4, [15, 20], [4, 4]), 4 * 8 * 36);
-        assert_eq!(choose(512, 512, [4, 4], [15, 20], Tile::F4), Some(Tile::F4));
+        use Tile::{F2, F4, F5};
+        assert_eq!(tile_cost([F2; 2], [15, 20], [4, 4]), 8 * 12 * 16);
+        assert_eq!(tile_cost([F4; 2], [15, 20], [4, 4]), 4 * 8 * 36);
+        assert_eq!(tile_cost([F4, F5], [15, 20], [4, 4]), 4 * 6 * 4 * 7);
+        assert_eq!(choose(512, 512, [4, 4], [15, 20], F4), Some([F4; 2]));
+        // With F5 allowed: the phases of 5 columns fit one 7-input tile; the rows (phases of
+        // 4 and 3) stay F4.
+        assert_eq!(choose(512, 512, [4, 4], [15, 20], F5), Some([F4, F5]));
+        // Dilation 2: column phases of 10 in two F5 tiles (14 inputs each phase against 18).
+        assert_eq!(choose(256, 256, [2, 2], [15, 20], F5), Some([F4, F5]));
+        // Undilated 15×20: 15 rows in three F5 tiles (21 inputs against 24, 88 %) and 20 columns
+        // in four (28 against 30) are not 20 % fewer.
+        assert_eq!(choose(256, 256, [1, 1], [15, 20], F5), Some([F4; 2]));
         // An 8×8 map at dilation 4 leaves phases of 2×2, which a 4×4 tile covers a quarter of.
-        assert_eq!(choose(128, 128, [4, 4], [8, 8], Tile::F4), Some(Tile::F2));
-        assert_eq!(choose(64, 64, [1, 1], [120, 160], Tile::F4), Some(Tile::F4));
-        assert_eq!(choose(64, 64, [1, 1], [120, 160], Tile::F2), Some(Tile::F2));
-        assert_eq!(choose(8, 64, [1, 1], [120, 160], Tile::F4), None);
+        assert_eq!(choose(128, 128, [4, 4], [8, 8], F4), Some([F2; 2]));
+        assert_eq!(choose(128, 128, [4, 4], [8, 8], F5), Some([F2; 2]));
+        assert_eq!(choose(64, 64, [1, 1], [120, 160], F4), Some([F4; 2]));
+        assert_eq!(choose(64, 64, [1, 1], [120, 160], F2), Some([F2; 2]));
+        assert_eq!(choose(8, 64, [1, 1], [120, 160], F4), None);
     }
 
     #[test]
     fn axis_tiles_cover_each_output_once() {
-        for (out, d, m) in [(15, 4, 2), (20, 4, 4), (7, 1, 4), (3, 4, 2), (30, 2, 4)] {
+        for (out, d, m) in [(15, 4, 2), (20, 4, 4), (7, 1, 4), (3, 4, 2), (30, 2, 4), (20, 4, 5), (13, 2, 5)] {
             let mut seen = vec![0; out];
             for (origin, count) in axis_tiles(out, d, m) {
                 for i in 0..count {
