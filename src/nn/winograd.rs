@@ -11,7 +11,7 @@
 //! least of it (F(5, 3) fits a dilation-4 phase of 5 columns with no overhang).
 //!
 //! Dilation `d` is handled without zero-stuffing: the outputs of one tile are `d` apart, so each
-//! tile reads an `(m+2)×(m+2)` input patch on the dilated grid. Padding reads zeros.
+//! tile reads an `(m+2)×(n+2)` input patch on the dilated grid. Padding reads zeros.
 //!
 //! Only inference uses this (no autodiff), and only on burn-flex: [`crate::nn::ops::conv2d`]
 //! decides. The transformed weights of a network are cached per [`WeightCache`], which the
@@ -35,10 +35,10 @@ pub enum Tile {
     /// F(4×4, 3×3): 6×6 input tiles, 36 gemms, coefficients up to 8 and 1/24: 2.25× fewer
     /// multiplications than F2 with a few times its rounding error.
     F4,
-    /// F(5, 3): 7 inputs per axis, points 0, ±1, ±2, ½ and ∞. Along an axis of 15 or 30 outputs,
-    /// or a dilation-4 phase of 5, it wastes no output where F4's last tile would hang over, and
-    /// its rounding error is about 1.6 times F4's (rms, 512 post-ReLU channels in a float32 model of
-    /// the transforms).
+    /// F(5, 3): 7 inputs per axis, points 0, ±1, ±2, ½ and ∞. Along a dilation-4 phase of 5
+    /// outputs (or an axis of 15) it wastes no output where F4's last tile would hang over; its
+    /// rounding error is about 1.6 times F4's (rms, 512 post-ReLU channels in a float32 model of
+    /// the transforms). [`choose`] uses it along one axis at a time.
     F5,
 }
 
