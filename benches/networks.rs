@@ -27,13 +27,18 @@ fn time(runs: usize, mut f: impl FnMut()) -> (f64, f64) {
     for _ in 0..2 {
         f();
     }
-    let mut v: Vec<f64> = (0..runs.max(1))
+    let v: Vec<f64> = (0..runs.max(1))
         .map(|_| {
             let t = Instant::now();
             f();
             t.elapsed().as_secs_f64() * 1000.0
         })
         .collect();
+    median_min(v)
+}
+
+/// Median and minimum of a non-empty list of timings.
+fn median_min(mut v: Vec<f64>) -> (f64, f64) {
     v.sort_by(|a, b| a.total_cmp(b));
     (v[v.len() / 2], v[0])
 }
@@ -115,7 +120,7 @@ fn winograd_layers(runs: usize) {
         let weight: Vec<f32> = values(k * c * 9).into_iter().map(|v| (v - 0.5) * 0.05).collect();
         let geometry = winograd::Conv3x3 { padding: [d; 4], dilation: [d, d] };
         let Some(chosen) = winograd::choose(c, k, [d, d], [h, w], winograd::Tile::F5) else { continue };
-        let plans = [[winograd::Tile::F4; 2], chosen].map(|tiles| winograd::Filters::with_tiles(&weight, k, c, tiles).expect("filters"));
+        let plans = [[winograd::Tile::F4; 2], chosen].map(|tiles| winograd::Filters::new(&weight, k, c, tiles).expect("filters"));
         let mut times = [Vec::new(), Vec::new()];
         for run in 0..runs.max(1) + 2 {
             for (i, filters) in plans.iter().enumerate() {
@@ -127,15 +132,12 @@ fn winograd_layers(runs: usize) {
                 }
             }
         }
-        let [f4, best] = times.map(|mut v| {
-            v.sort_by(|a, b| a.total_cmp(b));
-            (v[v.len() / 2], v[0])
-        });
+        let [f4, picked] = times.map(median_min);
         total_f4 += f4.0 * count as f64;
-        total_chosen += best.0 * count as f64;
+        total_chosen += picked.0 * count as f64;
         println!(
             "{{\"layer\":\"{c}->{k} {h}x{w} d{d}\",\"count\":{count},\"tiles\":\"{chosen:?}\",\"f4_ms\":{:.2},\"f4_min_ms\":{:.2},\"chosen_ms\":{:.2},\"chosen_min_ms\":{:.2}}}",
-            f4.0, f4.1, best.0, best.1
+            f4.0, f4.1, picked.0, picked.1
         );
     }
     println!("{{\"resnet_3x3_per_pass_f4_ms\":{total_f4:.1},\"resnet_3x3_per_pass_chosen_ms\":{total_chosen:.1}}}");

@@ -453,7 +453,7 @@ fn winograd_plan(conv: &Conv2d, x: &Tensor<4>, max: crate::nn::winograd::Tile) -
     };
     let make = || {
         let w = conv.weight.val().into_data().try_into_vec::<f32>().ok()?;
-        Filters::with_tiles(&w, k, c, tiles)
+        Filters::new(&w, k, c, tiles)
     };
     let filters = match winograd::active_cache() {
         Some(cache) => cache.get_or_insert((conv.weight.id.val(), [k, c], tiles), make)?,

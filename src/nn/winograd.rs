@@ -169,13 +169,9 @@ pub struct Filters {
 }
 
 impl Filters {
-    /// Transforms `weight: [K, C, 3, 3]` (PyTorch layout, row-major) for square `tile`s.
-    pub fn new(weight: &[f32], outputs: usize, channels: usize, tile: Tile) -> Option<Self> {
-        Self::with_tiles(weight, outputs, channels, [tile, tile])
-    }
-
-    /// [`Filters::new`] for F(m×n, 3×3), `tiles` = (rows, columns).
-    pub fn with_tiles(weight: &[f32], outputs: usize, channels: usize, tiles: [Tile; 2]) -> Option<Self> {
+    /// Transforms `weight: [K, C, 3, 3]` (PyTorch layout, row-major) for F(m×n, 3×3) tiles,
+    /// `tiles` = (rows, columns).
+    pub fn new(weight: &[f32], outputs: usize, channels: usize, tiles: [Tile; 2]) -> Option<Self> {
         if weight.len() != outputs * channels * 9 || outputs == 0 || channels == 0 {
             return None;
         }
@@ -911,7 +907,7 @@ mod tests {
                 let x = values(shape.iter().product(), i as u64);
                 let w = values(k_n * shape[1] * 9, 100 + i as u64);
                 let bias = values(k_n, 200 + i as u64);
-                let filters = Filters::with_tiles(&w, k_n, shape[1], tile).unwrap();
+                let filters = Filters::new(&w, k_n, shape[1], tile).unwrap();
                 let bias_opt = (i % 2 == 0).then_some(&bias[..]);
                 let truth = direct(&x, shape, &w, k_n, bias_opt, g);
                 // One chunk of tiles, and chunks of one tile each.
@@ -936,7 +932,7 @@ mod tests {
     #[test]
     fn rejects_mismatched_shapes() {
         let w = values(2 * 3 * 9, 1);
-        let f = Filters::new(&w, 2, 3, Tile::F2).unwrap();
+        let f = Filters::new(&w, 2, 3, [Tile::F2; 2]).unwrap();
         let g = Conv3x3 {
             padding: [1; 4],
             dilation: [1, 1],
@@ -961,7 +957,7 @@ mod tests {
             conv3x3(&values(3 * 4 * 4, 2), [1, 3, 4, 4], &f, None, valid).is_none(),
             "kernel larger than input"
         );
-        assert!(Filters::new(&w[1..], 2, 3, Tile::F2).is_none());
+        assert!(Filters::new(&w[1..], 2, 3, [Tile::F2; 2]).is_none());
     }
 
     /// The tile choice follows the multiplication counts: F4 where its tiles fit the dilation
