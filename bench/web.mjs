@@ -2,7 +2,7 @@
 // (640×480) with 3 objects (caller masks: driller, duck, can) and with SegNet, for the lite and
 // reference presets, on the wasm CPU backend (in the page: one thread; in a worker of the
 // cross-origin isolated test page: the threaded build) and on WebGPU, in headless Chromium.
-//   npm run bench:web [-- --runs N] [-- --no-webgpu] [-- --no-reference] [-- --threads N|auto] [-- --no-threads]
+//   npm run bench:web [-- --runs N] [-- --no-webgpu] [-- --no-reference] [-- --no-segnet] [-- --threads N|auto] [-- --no-threads]
 // Writes one JSON line per configuration (medians; the configurations take turns on each frame).
 // WebGPU here is SwiftShader (a software adapter): its figures say nothing about a real GPU.
 import { execFileSync } from 'node:child_process';
@@ -19,6 +19,8 @@ const configs = [{ backend: 'cpu', worker: false }];
 if (!args.includes('--no-threads')) configs.push({ backend: 'cpu', worker: true, threads });
 if (!args.includes('--no-webgpu')) configs.push({ backend: 'webgpu', worker: false });
 const presets = args.includes('--no-reference') ? ['lite'] : ['lite', 'reference'];
+const cases = [['3 objects, caller masks', [5, 8, 9], true]];
+if (!args.includes('--no-segnet')) cases.push(['SegNet', [], false]);
 
 const targetDir = process.env.CARGO_TARGET_DIR ?? join(homedir(), '.cache/maskedfusion/target');
 const cli = join(targetDir, 'release/maskedfusion');
@@ -38,11 +40,11 @@ try {
     // Every configuration's estimator is loaded first, then they take turns on each frame: this
     // machine's throughput drifts by tens of percent within minutes, so only interleaved runs compare.
     const rows = await h.run(
-      async ({ preset, configs, runs }) => {
+      async ({ preset, configs, runs, cases }) => {
         const ests = [];
         for (const config of configs) ests.push(await MF.MaskedFusion.create({ model: `/models/bench-${preset}.mfb`, ...config }));
         const out = ests.map((est) => ({ preset, backend: est.backend, worker: est.inWorker, threads: est.threads }));
-        for (const [name, ids, masks] of [['3 objects, caller masks', [5, 8, 9], true], ['SegNet', [], false]]) {
+        for (const [name, ids, masks] of cases) {
           const c = await T.canonical(ids);
           const options = masks ? { masks: c.masks, refineIterations: 2 } : { refineIterations: 2 };
           for (const est of ests) await est.estimatePoses(c.rgb, c.depth, c.intrinsics, options); // warm-up
@@ -63,7 +65,7 @@ try {
         for (const est of ests) await est.dispose();
         return out;
       },
-      { preset, configs, runs },
+      { preset, configs, runs, cases },
     );
     for (const r of rows) console.log(JSON.stringify(r));
   }

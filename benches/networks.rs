@@ -9,6 +9,11 @@
 //! own convolution. `--winograd-layers` times instead each 3×3 layer shape of the reference
 //! ResNet-18 (batch 2, 120×160 crop) through `nn::winograd` in square F4 tiles and in the tiles
 //! `winograd::choose` picks, alternating the two, as JSON lines.
+//! `--frame DIR --model BUNDLE [--threads-label T]` is the native side of `npm run bench:web`:
+//! the pipeline's `estimate_poses` on a sample folder (`rgb.png`, `depth.png`, `camera.json`,
+//! `label.png`) with its label image as the caller masks of objects 5, 8 and 9 and 2 refiner
+//! iterations, warm, printing the medians of the total and of the per-object stages summed over
+//! the objects (the web bench's fields). Set `RAYON_NUM_THREADS` for the thread count.
 
 use burn::prelude::*;
 use maskedfusion::nn::estimate::{EstimateInput, Refinement, estimate, image_tensor};
@@ -152,6 +157,12 @@ fn main() {
         winograd_layers(runs);
         return;
     }
+    let value = |flag: &str| args.iter().position(|a| a == flag).and_then(|i| args.get(i + 1));
+    if let Some(dir) = value("--frame") {
+        let model = value("--model").expect("--frame needs --model BUNDLE");
+        frame_bench(std::path::Path::new(dir), std::path::Path::new(model), runs);
+        return;
+    }
     let only: Vec<&str> =
         args.iter().map(String::as_str).filter(|a| ["ndarray", "flex", "flex-burn-conv"].contains(a)).collect();
     let presets = args.iter().any(|a| a == "--lite-only");
@@ -182,4 +193,47 @@ fn main() {
         }
         bench("lite", &NetConfig::lite(), name, &device, runs, crop, seg);
     }
+}
+
+/// `--frame`: see the module docs.
+fn frame_bench(dir: &std::path::Path, model: &std::path::Path, runs: usize) {
+    use maskedfusion::camera::parse_intrinsics_json;
+    use maskedfusion::frame::{DepthImage, RgbImage, RgbdFrame};
+    use maskedfusion::preprocess::Mask;
+    use maskedfusion::pipeline::{EstimateOptions, Estimator, ObjectMask, ProvidedMasks};
+    let read = |name: &str| std::fs::read(dir.join(name)).unwrap_or_else(|e| panic!("{}: {e}", dir.join(name).display()));
+    let (k, bop_scale) = parse_intrinsics_json(&String::from_utf8(read("camera.json")).unwrap(), None).unwrap();
+    let scale = bop_scale.map_or(0.001, |s| s as f32 / 1000.0);
+    let frame = RgbdFrame::new(RgbImage::decode(&read("rgb.png")).unwrap(), DepthImage::decode_png(&read("depth.png"), scale).unwrap(), k).unwrap();
+    let (w, h) = (frame.width() as usize, frame.height() as usize);
+    let labels = image::load_from_memory(&read("label.png")).unwrap().to_luma8().into_raw();
+    let bytes = std::fs::read(model).unwrap_or_else(|e| panic!("{}: {e}", model.display()));
+    let bundle = maskedfusion::bundle::Bundle::from_bytes(&bytes).unwrap();
+    let estimator = Estimator::from_bundle(&bundle, Device::flex()).unwrap();
+    let masks = || {
+        let masks = estimator
+            .classes()
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| [5, 8, 9].contains(&c.obj_id))
+            .map(|(class, c)| ObjectMask { class, mask: Mask::from_labels(w, h, &labels, c.obj_id as u8).unwrap() })
+            .collect();
+        ProvidedMasks(masks)
+    };
+    let options = EstimateOptions { refine_iterations: 2, ..Default::default() };
+    let mut fields: [Vec<f64>; 5] = Default::default();
+    let (wall, _) = time(runs, || {
+        let r = estimator.estimate_poses_blocking(&frame, &masks(), &options).unwrap();
+        let sum = |f: fn(&maskedfusion::pipeline::ObjectTimings) -> f64| r.objects.iter().map(|o| f(&o.timings)).sum::<f64>();
+        for (v, x) in fields.iter_mut().zip([r.total_ms, sum(|t| t.preprocess_ms), sum(|t| t.posenet_ms), sum(|t| t.refine_ms), r.objects.len() as f64]) {
+            v.push(x);
+        }
+    });
+    // The 2 warm-ups are in `fields` too: drop them.
+    let [total, preprocess, posenet, refine, objects] = fields.map(|v| median_min(v[2..].to_vec()).0);
+    let threads = std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "default".into());
+    println!(
+        "{{\"frame\":{:?},\"backend\":\"flex\",\"threads\":{threads:?},\"wall\":{wall:.1},\"total\":{total:.1},\"preprocess\":{preprocess:.1},\"posenet\":{posenet:.1},\"refine\":{refine:.1},\"objects\":{objects}}}",
+        dir.display().to_string()
+    );
 }
