@@ -14,6 +14,8 @@
 //! `label.png`) with its label image as the caller masks of objects 5, 8 and 9 and 2 refiner
 //! iterations, warm, printing the medians of the total and of the per-object stages summed over
 //! the objects (the web bench's fields). Set `RAYON_NUM_THREADS` for the thread count.
+//! `--matmul` times one 1024² matmul on burn-flex (its gemm kernel alone), like the browser's
+//! `bench_flex_matmul_1024` in `tests/web_bench.rs`.
 
 use burn::prelude::*;
 use maskedfusion::nn::estimate::{EstimateInput, Refinement, estimate, image_tensor};
@@ -158,6 +160,10 @@ fn main() {
         return;
     }
     let value = |flag: &str| args.iter().position(|a| a == flag).and_then(|i| args.get(i + 1));
+    if args.iter().any(|a| a == "--matmul") {
+        matmul_bench(1024, runs);
+        return;
+    }
     if let Some(dir) = value("--frame") {
         let model = value("--model").expect("--frame needs --model BUNDLE");
         frame_bench(std::path::Path::new(dir), std::path::Path::new(model), runs);
@@ -235,5 +241,23 @@ fn frame_bench(dir: &std::path::Path, model: &std::path::Path, runs: usize) {
     println!(
         "{{\"frame\":{:?},\"backend\":\"flex\",\"threads\":{threads:?},\"wall\":{wall:.1},\"total\":{total:.1},\"preprocess\":{preprocess:.1},\"posenet\":{posenet:.1},\"refine\":{refine:.1},\"objects\":{objects}}}",
         dir.display().to_string()
+    );
+}
+
+/// `--matmul`: see the module docs.
+fn matmul_bench(n: usize, runs: usize) {
+    let device = Device::flex();
+    let a: Vec<f32> = (0..n * n).map(|i| ((i * 7919) % 255) as f32 / 255.0 - 0.5).collect();
+    let b: Vec<f32> = (0..n * n).map(|i| ((i * 104_729) % 255) as f32 / 255.0 - 0.5).collect();
+    let (median, min) = time(runs, || {
+        let x = Tensor::<2>::from_data(TensorData::new(a.clone(), [n, n]), &device);
+        let y = Tensor::<2>::from_data(TensorData::new(b.clone(), [n, n]), &device);
+        let _ = x.matmul(y).into_data();
+    });
+    let gmac = (n * n * n) as f64 / 1e9;
+    let threads = std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "default".into());
+    println!(
+        "{{\"case\":\"matmul_{n}\",\"backend\":\"flex\",\"threads\":{threads:?},\"median_ms\":{median:.1},\"min_ms\":{min:.1},\"gmac_per_s\":{:.1}}}",
+        gmac / (median / 1000.0)
     );
 }

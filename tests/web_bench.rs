@@ -3,7 +3,8 @@
 //! (burn-flex and burn-ndarray in wasm32, WebGPU): the reference MaskedFusion PoseNet on the
 //! fixture's 120×160 crop, the full estimate (PoseNet + the fixture's refiner iterations), and
 //! the lite preset (random weights) PoseNet at 240×320 and SegNet on a 240×320 frame (padded to
-//! 256×320, as the pipeline does: SegNet takes multiples of 32). Each case logs one JSON line
+//! 256×320, as the pipeline does: SegNet takes multiples of 32); and one 1024² matmul on burn-flex
+//! (`bench_flex_matmul_1024`, the gemm kernel alone). Each case logs one JSON line
 //! (first run, which includes WebGPU's shader compilation, then the median of the timed runs):
 //!
 //! ```text
@@ -143,6 +144,28 @@ async fn lite_segnet(backend: Backend) {
     })
     .await;
     report(&format!("lite_segnet_{h}x{w}"), backend, first, timed);
+}
+
+/// One `[n, n] × [n, n]` matmul on burn-flex (gemm's wasm kernel, the one the CPU passes spend
+/// most of their time in), against `cargo bench --bench networks -- --matmul` natively: the
+/// ratio of the two is the browser's ceiling for gemm-bound passes.
+#[wasm_bindgen_test]
+#[ignore]
+async fn bench_flex_matmul_1024() {
+    let n = 1024;
+    let device = Backend::Flex.device().await;
+    let a: Vec<f32> = (0..n * n).map(|i| ((i * 7919) % 255) as f32 / 255.0 - 0.5).collect();
+    let b: Vec<f32> = (0..n * n).map(|i| ((i * 104_729) % 255) as f32 / 255.0 - 0.5).collect();
+    let (a, b, device) = (&a, &b, &device);
+    let (first, timed) = time(Backend::Flex, || async move {
+        let x = burn::tensor::Tensor::<2>::from_data(burn::tensor::TensorData::new(a.clone(), [n, n]), device);
+        let y = burn::tensor::Tensor::<2>::from_data(burn::tensor::TensorData::new(b.clone(), [n, n]), device);
+        x.matmul(y).into_data_async().await.expect("readback");
+    })
+    .await;
+    let gmac = (n * n * n) as f64 / 1e9;
+    log(&format!("{{\"case\":\"matmul_{n}\",\"gmac_per_s\":{:.1}}}", gmac / (median(timed.clone()) / 1000.0)));
+    report(&format!("matmul_{n}"), Backend::Flex, first, timed);
 }
 
 macro_rules! benches {
