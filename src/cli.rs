@@ -111,6 +111,10 @@ enum Command {
         /// Five comma-separated stage widths, each at least the current one.
         #[arg(long, value_delimiter = ',')]
         stages: Vec<usize>,
+        /// A new SegNet input downscale factor (1–16; the frame's sides divided by it): to train
+        /// the same weights further at another resolution. Default: the bundle's.
+        #[arg(long)]
+        downscale: Option<usize>,
         #[arg(long)]
         out: PathBuf,
     },
@@ -565,8 +569,8 @@ fn run() -> Result<()> {
             let b = crate::bundle::Bundle::from_bytes(&bytes)?;
             json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "sections": b.header.sections.iter().map(|s| json!({"name": s.name, "bytes": s.length})).collect::<Vec<_>>() })
         }
-        Command::WidenSegnet { bundle, stages, out } => {
-            let bytes = widen_segnet(&bundle, &stages)?;
+        Command::WidenSegnet { bundle, stages, downscale, out } => {
+            let bytes = widen_segnet(&bundle, &stages, downscale)?;
             std::fs::write(&out, &bytes).map_err(|e| Error::Io(format!("{}: {e}", out.display())))?;
             let b = crate::bundle::Bundle::from_bytes(&bytes)?;
             json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "segnet_stages": b.header.config.segnet.stages })
@@ -713,7 +717,7 @@ pub fn compose_bundle(base: &Path, segnet: Option<&Path>, refiner: Option<&Path>
 }
 
 /// See [`Command::WidenSegnet`].
-pub fn widen_segnet(bundle: &Path, stages: &[usize]) -> Result<Vec<u8>> {
+pub fn widen_segnet(bundle: &Path, stages: &[usize], downscale: Option<usize>) -> Result<Vec<u8>> {
     use crate::bundle::{Bundle, BundleBuilder, SEGNET};
     use crate::nn::SegNet;
     use burn::prelude::Device;
@@ -729,9 +733,15 @@ pub fn widen_segnet(bundle: &Path, stages: &[usize]) -> Result<Vec<u8>> {
     let mut config = h.config.clone();
     config.segnet.stages = stages;
     config.validate()?;
-    let description = format!("{} (SegNet widened to {stages:?})", h.description);
-    let mut builder =
-        BundleBuilder::new(config, h.classes.clone(), h.num_points, &description).segmentation_downscale(h.segmentation_downscale);
+    let factor = downscale.unwrap_or(h.segmentation_downscale);
+    if !(1..=16).contains(&factor) {
+        return Err(Error::InvalidArgument(format!("--downscale must be 1 to 16, got {factor}")));
+    }
+    let description = match downscale {
+        Some(f) => format!("{} (SegNet widened to {stages:?}, input downscale {f})", h.description),
+        None => format!("{} (SegNet widened to {stages:?})", h.description),
+    };
+    let mut builder = BundleBuilder::new(config, h.classes.clone(), h.num_points, &description).segmentation_downscale(factor);
     for s in &h.sections {
         let data = match s.name.as_str() {
             SEGNET => crate::weights::save_bytes(&wide)?,

@@ -206,15 +206,27 @@ fn widen_segnet_keeps_the_logits_and_composes_onto_a_base() {
     assert!(!narrow.status.success() && String::from_utf8_lossy(&narrow.stderr).contains("narrower"));
     let (ba, bw) = (Bundle::from_bytes(&std::fs::read(&a).unwrap()).unwrap(), Bundle::from_bytes(&std::fs::read(&wide).unwrap()).unwrap());
     assert_eq!(bw.header.config.segnet.stages, [8, 16, 48, 96, 96]);
+    assert_eq!(bw.header.segmentation_downscale, ba.header.segmentation_downscale, "the input scale stays without --downscale");
     assert_eq!(bw.section(POSENET), ba.section(POSENET), "only the SegNet changes");
+    // --downscale changes only the input scale; out of range is refused.
+    let rescaled = dir.join("half.mfb");
+    let run = bin().args(["widen-segnet", "--bundle"]).arg(&a).args(["--stages", "8,16,32,64,64", "--downscale", "2", "--out"]).arg(&rescaled).output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let br = Bundle::from_bytes(&std::fs::read(&rescaled).unwrap()).unwrap();
+    assert_eq!((br.header.segmentation_downscale, br.header.config.segnet.stages), (2, ba.header.config.segnet.stages));
+    let bad = bin().args(["widen-segnet", "--bundle"]).arg(&a).args(["--stages", "8,16,32,64,64", "--downscale", "0", "--out"]).arg(dir.join("y.mfb")).output().unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--downscale"));
     let device = Device::flex();
     let load = |b: &Bundle| maskedfusion::weights::load_bytes(SegNet::new(&b.header.config.segnet, &device).unwrap(), b.section(SEGNET).unwrap()).unwrap();
     let x = Tensor::<4>::random([1, 3, 96, 128], burn::tensor::Distribution::Uniform(-2.0, 2.0), &device);
+    let x_again = x.clone();
     let want = load(&ba).forward(x.clone()).unwrap().into_data().try_to_vec::<f32>().unwrap();
     let got = load(&bw).forward(x).unwrap().into_data().try_to_vec::<f32>().unwrap();
     let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1.0);
     let worst = got.iter().zip(&want).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
     assert!(worst < 1e-4 * scale, "widened SegNet logits differ by {worst}");
+    let same = load(&br).forward(x_again).unwrap().into_data().try_to_vec::<f32>().unwrap();
+    assert_eq!(same, want, "the rescaled bundle's SegNet is the same network");
     // The wider SegNet (and its config) composes onto a base with the original widths.
     let run = bin().arg("compose-bundle").arg("--base").arg(&a).arg("--segnet").arg(&wide).arg("--out").arg(&composed).output().unwrap();
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
