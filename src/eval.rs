@@ -64,6 +64,10 @@ pub struct Report {
     /// Every evaluated instance, in dataset order (for failure analysis and picking samples).
     #[serde(default)]
     pub instances: Vec<Instance>,
+    /// Poses returned for classes with no annotated instance in their frame: with the pipeline's
+    /// masks, SegNet's false detections (a class the frame does not show); 0 with annotated masks.
+    #[serde(default)]
+    pub false_positives: usize,
 }
 
 /// One evaluated object instance.
@@ -278,6 +282,7 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
     let mut ms: BTreeMap<String, f64> = BTreeMap::new();
     let mut frames = 0usize;
     let mut instances = Vec::new();
+    let mut false_positives = 0usize;
     let mut cache = None;
     for f in dataset.frames()? {
         if options.max_frames.is_some_and(|m| frames >= m) {
@@ -332,6 +337,9 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
                 *ms.entry("posenet".into()).or_default() += o.timings.posenet_ms;
                 *ms.entry("refine".into()).or_default() += o.timings.refine_ms;
             }
+            // Any annotated instance of a class counts as its presence, however little of it shows.
+            let present: Vec<usize> = sample.objects.iter().filter_map(|o| ids.iter().position(|&id| id == o.obj_id)).collect();
+            false_positives += result.objects.iter().filter(|o| !present.contains(&o.class_index)).count();
             let frame_name = dataset.frame_name(f);
             for (c, gt) in &wanted {
                 let acc = &mut per[*c];
@@ -389,6 +397,7 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
         ms,
         curve_mm,
         instances,
+        false_positives,
     })
 }
 
@@ -430,6 +439,9 @@ impl Report {
                 r.missed,
                 r.seg_iou.map_or("–".to_string(), |v| format!("{:.1} %", 100.0 * v))
             );
+        }
+        if self.masks == MaskSource::Pipeline {
+            s += &format!("\nFalse detections (poses of classes not in their frame): {} in {} frames.\n", self.false_positives, self.frames);
         }
         s += "\nMean time per frame: ";
         s += &self.ms.iter().map(|(k, v)| format!("{k} {v:.0} ms")).collect::<Vec<_>>().join(", ");
@@ -490,7 +502,7 @@ mod tests {
         assert!((r.mean_err_m - (0.053 / 3.0)).abs() < 1e-12);
         // AUC: same as the metric on the raw distances (∞ = failure).
         assert!((r.auc_adds - metrics::vocap_auc(&[0.0, 0.01, f64::INFINITY, 0.03], 0.1)).abs() < 1e-12);
-        let report = Report { dataset: "d".into(), masks: MaskSource::Gt, frames: 1, objects: vec![r.clone()], overall: r, ms: BTreeMap::new(), curve_mm: vec![0.0; 101], instances: vec![] };
+        let report = Report { dataset: "d".into(), masks: MaskSource::Gt, frames: 1, objects: vec![r.clone()], overall: r, ms: BTreeMap::new(), curve_mm: vec![0.0; 101], instances: vec![], false_positives: 0 };
         assert!(report.markdown().contains("| x | 4 | 50.0 % |"));
     }
 

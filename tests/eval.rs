@@ -107,6 +107,7 @@ fn evaluates_every_visible_instance_of_lmo_dev() {
         assert!((0.0..=1.0).contains(&row.add_01d) && (0.0..=1.0).contains(&row.auc_adds));
     }
     assert_eq!(report.overall.count, want.values().sum::<usize>());
+    assert_eq!(report.false_positives, 0, "annotated masks only pose the frame's own classes");
     let json = serde_json::to_value(&report).unwrap();
     for k in ["add_01d", "auc_adds", "lt_2cm", "mean_err_m", "count"] {
         assert!(json["overall"][k].is_number(), "{k}");
