@@ -9,7 +9,7 @@
 //! own convolution. `--winograd-layers` times instead each 3×3 layer shape of the reference
 //! ResNet-18 (batch 2, 120×160 crop) through `nn::winograd` in square F4 tiles and in the tiles
 //! `winograd::choose` picks, alternating the two, as JSON lines.
-//! `--frame DIR --model BUNDLE [--threads-label T]` is the native side of `npm run bench:web`:
+//! `--frame DIR --model BUNDLE` is the native side of `npm run bench:web`:
 //! the pipeline's `estimate_poses` on a sample folder (`rgb.png`, `depth.png`, `camera.json`,
 //! `label.png`) with its label image as the caller masks of objects 5, 8 and 9 and 2 refiner
 //! iterations, warm, printing the medians of the total and of the per-object stages summed over
