@@ -203,16 +203,13 @@ fn main() {
 
 /// `--frame`: see the module docs.
 fn frame_bench(dir: &std::path::Path, model: &std::path::Path, runs: usize) {
-    use maskedfusion::camera::parse_intrinsics_json;
-    use maskedfusion::frame::{DepthImage, RgbImage, RgbdFrame};
-    use maskedfusion::preprocess::Mask;
+    use maskedfusion::cli::{load_frame, load_labels};
     use maskedfusion::pipeline::{EstimateOptions, Estimator, ObjectMask, ProvidedMasks};
-    let read = |name: &str| std::fs::read(dir.join(name)).unwrap_or_else(|e| panic!("{}: {e}", dir.join(name).display()));
-    let (k, bop_scale) = parse_intrinsics_json(&String::from_utf8(read("camera.json")).unwrap(), None).unwrap();
-    let scale = bop_scale.map_or(0.001, |s| s as f32 / 1000.0);
-    let frame = RgbdFrame::new(RgbImage::decode(&read("rgb.png")).unwrap(), DepthImage::decode_png(&read("depth.png"), scale).unwrap(), k).unwrap();
+    use maskedfusion::preprocess::Mask;
+    // As `maskedfusion estimate --rgb --depth --intrinsics --masks` reads them.
+    let frame = load_frame(&dir.join("rgb.png"), &dir.join("depth.png"), &dir.join("camera.json"), None).unwrap();
     let (w, h) = (frame.width() as usize, frame.height() as usize);
-    let labels = image::load_from_memory(&read("label.png")).unwrap().to_luma8().into_raw();
+    let labels = load_labels(&dir.join("label.png"), w, h).unwrap();
     let bytes = std::fs::read(model).unwrap_or_else(|e| panic!("{}: {e}", model.display()));
     let bundle = maskedfusion::bundle::Bundle::from_bytes(&bytes).unwrap();
     let estimator = Estimator::from_bundle(&bundle, Device::flex()).unwrap();

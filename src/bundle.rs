@@ -18,6 +18,8 @@ use sha2::{Digest, Sha256};
 
 /// First bytes of every bundle.
 pub const MAGIC: &[u8; 8] = b"MFBUNDLE";
+/// The largest SegNet input downscale factor a bundle may declare ([`Header::segmentation_downscale`]).
+pub const MAX_SEGMENTATION_DOWNSCALE: usize = 16;
 /// The format version this build reads and writes.
 pub const FORMAT_VERSION: u32 = 1;
 /// Section names.
@@ -113,8 +115,8 @@ impl Bundle {
         }
         let header: Header = serde_json::from_slice(&bytes[16..16 + header_len])
             .map_err(|e| bad(format!("bundle header is not valid: {e}")))?;
-        if header.segmentation_downscale == 0 || header.segmentation_downscale > 16 {
-            return Err(bad("segmentation downscale must be 1..=16"));
+        if !(1..=MAX_SEGMENTATION_DOWNSCALE).contains(&header.segmentation_downscale) {
+            return Err(bad(format!("segmentation downscale must be 1..={MAX_SEGMENTATION_DOWNSCALE}")));
         }
         if header.format != FORMAT_VERSION {
             return Err(bad("bundle header and file disagree on the format version"));

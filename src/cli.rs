@@ -111,7 +111,7 @@ enum Command {
         /// Five comma-separated stage widths, each at least the current one.
         #[arg(long, value_delimiter = ',')]
         stages: Vec<usize>,
-        /// A new SegNet input downscale factor (1–16; the frame's sides divided by it): to train
+        /// A new SegNet input downscale factor (1 to 16, `bundle::MAX_SEGMENTATION_DOWNSCALE`; the frame's sides divided by it): to train
         /// the same weights further at another resolution. Default: the bundle's.
         #[arg(long)]
         downscale: Option<usize>,
@@ -327,14 +327,14 @@ fn read_text(path: &Path) -> Result<String> {
 
 /// An RGB-D frame from files; metres per depth unit from `depth_scale`, else the BOP
 /// `depth_scale` of the intrinsics file (mm per unit) ÷ 1000, else 0.001.
-fn load_frame(rgb: &Path, depth: &Path, intrinsics: &Path, depth_scale: Option<f32>) -> Result<RgbdFrame> {
+pub fn load_frame(rgb: &Path, depth: &Path, intrinsics: &Path, depth_scale: Option<f32>) -> Result<RgbdFrame> {
     let (k, bop_scale) = parse_intrinsics_json(&read_text(intrinsics)?, None)?;
     let scale = depth_scale.unwrap_or(bop_scale.map(|s| s as f32 / 1000.0).unwrap_or(0.001));
     RgbdFrame::new(RgbImage::decode(&read(rgb)?)?, DepthImage::decode_png(&read(depth)?, scale)?, k)
 }
 
 /// An 8-bit label image (pixel value = object id) of the frame's size.
-fn load_labels(path: &Path, w: usize, h: usize) -> Result<Vec<u8>> {
+pub fn load_labels(path: &Path, w: usize, h: usize) -> Result<Vec<u8>> {
     let labels = image::load_from_memory(&read(path)?).map_err(|e| Error::InvalidImage(format!("labels: {e}")))?.to_luma8();
     if (labels.width() as usize, labels.height() as usize) != (w, h) {
         return Err(Error::SizeMismatch(format!("labels are {}×{}, the frame is {w}×{h}", labels.width(), labels.height())));
@@ -734,8 +734,8 @@ pub fn widen_segnet(bundle: &Path, stages: &[usize], downscale: Option<usize>) -
     config.segnet.stages = stages;
     config.validate()?;
     let factor = downscale.unwrap_or(h.segmentation_downscale);
-    if !(1..=16).contains(&factor) {
-        return Err(Error::InvalidArgument(format!("--downscale must be 1 to 16, got {factor}")));
+    if !(1..=crate::bundle::MAX_SEGMENTATION_DOWNSCALE).contains(&factor) {
+        return Err(Error::InvalidArgument(format!("--downscale must be 1 to {}, got {factor}", crate::bundle::MAX_SEGMENTATION_DOWNSCALE)));
     }
     let description = match downscale {
         Some(f) => format!("{} (SegNet widened to {stages:?}, input downscale {f})", h.description),

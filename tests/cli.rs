@@ -219,13 +219,12 @@ fn widen_segnet_keeps_the_logits_and_composes_onto_a_base() {
     let device = Device::flex();
     let load = |b: &Bundle| maskedfusion::weights::load_bytes(SegNet::new(&b.header.config.segnet, &device).unwrap(), b.section(SEGNET).unwrap()).unwrap();
     let x = Tensor::<4>::random([1, 3, 96, 128], burn::tensor::Distribution::Uniform(-2.0, 2.0), &device);
-    let x_again = x.clone();
     let want = load(&ba).forward(x.clone()).unwrap().into_data().try_to_vec::<f32>().unwrap();
+    let same = load(&br).forward(x.clone()).unwrap().into_data().try_to_vec::<f32>().unwrap();
     let got = load(&bw).forward(x).unwrap().into_data().try_to_vec::<f32>().unwrap();
     let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1.0);
     let worst = got.iter().zip(&want).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
     assert!(worst < 1e-4 * scale, "widened SegNet logits differ by {worst}");
-    let same = load(&br).forward(x_again).unwrap().into_data().try_to_vec::<f32>().unwrap();
     assert_eq!(same, want, "the rescaled bundle's SegNet is the same network");
     // The wider SegNet (and its config) composes onto a base with the original widths.
     let run = bin().arg("compose-bundle").arg("--base").arg(&a).arg("--segnet").arg(&wide).arg("--out").arg(&composed).output().unwrap();
