@@ -69,29 +69,19 @@ where
 }
 
 async fn reference_posenet(backend: Backend, refine: bool) {
-    let case = Case::new("full_estimate", fixture!("full_estimate.safetensors"));
+    let case = full_estimate_case();
     let device = backend.device().await;
     let posenet = MASKEDFUSION.posenet(&device);
     let refiner = REFINER.refiner(&device);
-    let iterations = case.f32("poses_refined").shape[0];
-    let (img, mask) = (case.f32("img"), case.f32("mask"));
-    let (points, choose) = (case.f32("points"), case.i64("choose"));
-    let obj = case.i64("obj").data[0] as usize;
-    let (img, mask, points, choose) = (&img, &mask, &points, &choose);
-    let (device, posenet, refiner) = (&device, &posenet, &refiner);
+    let iterations = case.iterations();
+    let (case, device, posenet, refiner) = (&case, &device, &posenet, &refiner);
     let (first, timed) = time(backend, || async move {
-        let input = EstimateInput {
-            image: tensor::<4>(img, device),
-            mask: Some(tensor::<4>(mask, device)),
-            points: &points.data,
-            choose: &choose.data,
-            obj,
-        };
+        let input = case.input(device);
         let refinement = refine.then_some(Refinement { refiner, iterations });
         estimate_async(posenet, refinement, &input).await.expect("estimate");
     })
     .await;
-    let [_, _, h, w] = img.shape[..] else { panic!("img rank") };
+    let [_, _, h, w] = case.img.shape[..] else { panic!("img rank") };
     let name = if refine {
         format!("full_estimate_{h}x{w}_{iterations}iter")
     } else {
@@ -179,27 +169,18 @@ async fn bench_flex_host_gemm() {
     let n = 1024;
     let a: Vec<f32> = (0..n * n).map(|i| ((i * 7919) % 255) as f32 / 255.0 - 0.5).collect();
     let b: Vec<f32> = (0..n * n).map(|i| ((i * 104_729) % 255) as f32 / 255.0 - 0.5).collect();
-    let case = Case::new("full_estimate", fixture!("full_estimate.safetensors"));
+    let case = full_estimate_case();
     let device = Backend::Flex.device().await;
     let posenet = MASKEDFUSION.posenet(&device);
     let refiner = REFINER.refiner(&device);
-    let iterations = case.f32("poses_refined").shape[0];
-    let (img, mask) = (case.f32("img"), case.f32("mask"));
-    let (points, choose) = (case.f32("points"), case.i64("choose"));
-    let obj = case.i64("obj").data[0] as usize;
+    let iterations = case.iterations();
     let kernels = [HostGemm::Crate, HostGemm::Simd128];
     let (mut full, mut product) = (vec![Vec::new(); 2], vec![Vec::new(); 2]);
     for round in 0..6 {
         for (k, &kernel) in kernels.iter().enumerate() {
             set_host_gemm(kernel);
             let start = now_ms();
-            let input = EstimateInput {
-                image: tensor::<4>(&img, &device),
-                mask: Some(tensor::<4>(&mask, &device)),
-                points: &points.data,
-                choose: &choose.data,
-                obj,
-            };
+            let input = case.input(&device);
             estimate_async(&posenet, Some(Refinement { refiner: &refiner, iterations }), &input).await.expect("estimate");
             let t_full = now_ms() - start;
             let start = now_ms();

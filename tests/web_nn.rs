@@ -16,8 +16,7 @@
 #[macro_use]
 mod web_common;
 
-use maskedfusion::nn::{EstimateInput, Refinement, SegNet, estimate_async};
-use maskedfusion::tensorfile::Array;
+use maskedfusion::nn::{Refinement, SegNet, estimate_async};
 use wasm_bindgen_test::{wasm_bindgen_test, wasm_bindgen_test_configure};
 use web_common::*;
 
@@ -105,53 +104,23 @@ async fn posenet_matches_reference(backend: Backend, case: Case, weights: &Conve
     check(&format!("{name}.emb"), backend, &e, &case.f32("emb"), TOL);
 }
 
-fn pose_values(q: [f64; 4], t: [f64; 3]) -> Vec<f32> {
-    q.iter().chain(&t).map(|&v| v as f32).collect()
-}
-
-fn row(a: &Array<f32>, i: usize) -> Array<f32> {
-    let width: usize = a.shape[1..].iter().product();
-    Array { shape: a.shape[1..].to_vec(), data: a.data[i * width..(i + 1) * width].to_vec() }
-}
-
 /// The released LineMOD evaluation loop (MaskedFusion PoseNet + the fixture's number of refiner
 /// iterations) through `estimate_async`, as the browser pipeline runs it.
 async fn full_estimate_matches_reference(backend: Backend) {
-    let case = Case::new("full_estimate", fixture!("full_estimate.safetensors"));
+    let case = full_estimate_case();
     let device = backend.device().await;
     let posenet = MASKEDFUSION.posenet(&device);
     let refiner = REFINER.refiner(&device);
-    let points = case.f32("points");
-    let choose = case.i64("choose");
-    let refined = case.f32("poses_refined");
-    let iterations = refined.shape[0];
-    let input = EstimateInput {
-        image: tensor::<4>(&case.f32("img"), &device),
-        mask: Some(tensor::<4>(&case.f32("mask"), &device)),
-        points: &points.data,
-        choose: &choose.data,
-        obj: case.i64("obj").data[0] as usize,
-    };
+    let iterations = case.iterations();
+    let input = case.input(&device);
     let start = now_ms();
     let est = estimate_async(&posenet, Some(Refinement { refiner: &refiner, iterations }), &input)
         .await
         .expect("estimate");
-    let b = backend.name();
-    log(&format!("full estimate [{b}]: {:.0} ms ({iterations} refiner iterations)", now_ms() - start));
-    assert_eq!(est.which_max, case.i64("which_max").data[0] as usize, "which_max [{b}]");
-    let p = est.posenet_pose;
-    check("pose_posenet", backend, &pose_values(p.q, p.t), &case.f32("pose_posenet"), TOL);
-    assert_eq!(est.iterations.len(), iterations);
-    let (new_points, refiner_r, refiner_t) = (case.f32("new_points"), case.f32("refiner_r"), case.f32("refiner_t"));
-    for (i, step) in est.iterations.iter().enumerate() {
-        check(&format!("new_points[{i}]"), backend, &step.new_points, &row(&new_points, i), TOL);
-        check(&format!("refiner_r[{i}]"), backend, &step.correction_q, &row(&refiner_r, i), TOL);
-        check(&format!("refiner_t[{i}]"), backend, &step.correction_t, &row(&refiner_t, i), TOL);
-        check(&format!("poses_refined[{i}]"), backend, &pose_values(step.pose.q, step.pose.t), &row(&refined, i), TOL);
-    }
-    let last = est.pose();
-    check("final_q", backend, &pose_values(last.q, [0.0; 3])[..4], &case.f32("final_q"), TOL);
-    check("final_t", backend, &last.t.map(|v| v as f32), &case.f32("final_t"), TOL);
+    log(&format!("full estimate [{}]: {:.0} ms ({iterations} refiner iterations)", backend.name(), now_ms() - start));
+    case.compare(&est, backend.name(), |what, got, want| {
+        check(what, backend, got, want, TOL);
+    });
 }
 
 fn maskedfusion_case() -> Case {

@@ -3,6 +3,9 @@
 
 use std::path::PathBuf;
 
+#[path = "../cases/mod.rs"]
+pub mod cases;
+
 /// The reference-fixture folder: `MF_REFERENCE_FIXTURES`, else `../shared/fixtures/reference`
 /// relative to the repository root. A missing folder fails the test loudly: these tests are
 /// the parity proof and must never pass by skipping.
@@ -35,12 +38,6 @@ pub fn shared_dir() -> PathBuf {
     let dir = std::env::var("MF_SHARED").map(PathBuf::from).unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared"));
     assert!(dir.join("data/lmo-dev").is_dir(), "shared data not found at {} (set MF_SHARED)", dir.display());
     dir
-}
-
-/// Max absolute difference of two equally long slices.
-pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len(), "length mismatch");
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
 }
 
 /// An untrained lite bundle of the 8 LM-O objects, written by `maskedfusion init-bundle`

@@ -1,5 +1,6 @@
-// A small PNG decoder for the test fixtures: non-interlaced greyscale or RGB, 8 or 16 bits.
-// (Browsers decode 16-bit PNGs to 8 bits, so the depth image is decoded here, in Node.)
+// The tests' PNG decoder (Node's zlib): non-interlaced greyscale or RGB, 8 or 16 bits. The SDK
+// tests read the sample frames with it (browsers decode 16-bit PNGs to 8 bits, so the depth image
+// is decoded here, in Node); the page tests check the page's own decoder against it.
 import { readFileSync } from 'node:fs';
 import { inflateSync } from 'node:zlib';
 
@@ -14,10 +15,17 @@ function paeth(a, b, c) {
   return pa <= pb && pa <= pc ? a : pb <= pc ? b : c;
 }
 
-/** Decodes `path` into { width, height, channels, bitDepth, data: Uint8Array | Uint16Array }. */
+/** Decodes the file at `path` (see [`decodePngBytes`]). */
 export function decodePng(path) {
-  const file = readFileSync(path);
-  if (!file.subarray(0, 8).equals(SIGNATURE)) throw new Error(`${path}: not a PNG`);
+  return decodePngBytes(readFileSync(path), path);
+}
+
+/**
+ * Decodes PNG bytes (a Buffer) into { width, height, channels, bitDepth, data: Uint8Array |
+ * Uint16Array }; `what` names the file in errors.
+ */
+export function decodePngBytes(file, what = 'PNG') {
+  if (!file.subarray(0, 8).equals(SIGNATURE)) throw new Error(`${what}: not a PNG`);
   let header;
   const idat = [];
   for (let at = 8; at < file.length; ) {
@@ -34,7 +42,7 @@ export function decodePng(path) {
   const { width, height, bitDepth, colourType, interlace } = header;
   const channels = CHANNELS[colourType];
   if (!channels || (bitDepth !== 8 && bitDepth !== 16) || interlace !== 0) {
-    throw new Error(`${path}: unsupported PNG (colour type ${colourType}, ${bitDepth} bits, interlace ${interlace})`);
+    throw new Error(`${what}: unsupported PNG (colour type ${colourType}, ${bitDepth} bits, interlace ${interlace})`);
   }
   const bpp = (channels * bitDepth) / 8; // bytes per pixel
   const stride = width * bpp;
@@ -49,7 +57,7 @@ export function decodePng(path) {
       const b = y > 0 ? bytes[row - stride + x] : 0;
       const c = x >= bpp && y > 0 ? bytes[row - stride + x - bpp] : 0;
       const predictor = [0, a, b, (a + b) >> 1, paeth(a, b, c)][filter];
-      if (predictor === undefined) throw new Error(`${path}: bad filter type ${filter}`);
+      if (predictor === undefined) throw new Error(`${what}: bad filter type ${filter}`);
       bytes[row + x] = (src[x] + predictor) & 0xff;
     }
   }

@@ -10,7 +10,8 @@ use maskedfusion::weights::pth::read_state_dict;
 
 #[path = "../common/mod.rs"]
 mod common;
-pub use common::{fixtures_dir, max_abs_diff, read_fixture};
+pub use common::cases::*;
+pub use common::{fixtures_dir, read_fixture};
 
 /// Every CPU execution path the parity tests cover: ndarray (deprecated upstream, but the
 /// product's named CPU fallback, so it stays covered), burn-flex with the 3×3 convolutions in
@@ -51,16 +52,10 @@ impl Case {
     }
 }
 
-/// An f32 fixture array as a rank-`D` tensor.
-pub fn tensor<const D: usize>(a: &Array<f32>, device: &Device) -> Tensor<D> {
-    assert_eq!(a.shape.len(), D, "rank of {:?}", a.shape);
-    Tensor::from_data(TensorData::new(a.data.clone(), a.shape.clone()), device)
-}
-
-/// An i64 fixture array reshaped to `shape` as an Int tensor.
-pub fn int_tensor<const D: usize>(a: &Array<i64>, shape: [usize; D], device: &Device) -> Tensor<D, Int> {
-    assert_eq!(a.len(), shape.iter().product::<usize>(), "{:?} vs {shape:?}", a.shape);
-    Tensor::from_data(TensorData::new(a.data.clone(), shape), device)
+/// The `full_estimate` fixture case.
+pub fn full_estimate_case() -> FullEstimate {
+    let case = Case::load("full_estimate");
+    FullEstimate::read(&case.name, &case.file())
 }
 
 /// A tensor's values (sync readback: CPU backends).

@@ -1,6 +1,8 @@
-// The tests' own PNG codec (Node's zlib): an encoder with a chosen filter per row, to make test
-// images and to check the page's decoder, and a decoder for reading the sample's label image.
-import { deflateSync, inflateSync } from 'node:zlib';
+// The tests' own PNG encoder (Node's zlib), with a chosen filter per row, to make test images and
+// to check the page's decoder; `decodePngNode` is the SDK tests' decoder (`tests/js/png.mjs`).
+import { deflateSync } from 'node:zlib';
+
+export { decodePngBytes as decodePngNode } from '../js/png.mjs';
 
 const CRC_TABLE = Array.from({ length: 256 }, (_, n) => {
   let c = n;
@@ -79,37 +81,4 @@ export function encodePng({ width, height, bitDepth = 8, colorType = 0, samples,
   const cut = Math.floor(z.length / 2);
   parts.push(chunk('IDAT', z.subarray(0, cut)), chunk('IDAT', z.subarray(cut)), chunk('IEND', Buffer.alloc(0)));
   return Buffer.concat(parts);
-}
-
-/** Decodes an 8- or 16-bit non-interlaced PNG: `{width, height, bitDepth, channels, data}`. */
-export function decodePngNode(buf) {
-  const width = buf.readUInt32BE(16);
-  const height = buf.readUInt32BE(20);
-  const bitDepth = buf[24];
-  const channels = CHANNELS[buf[25]];
-  if (buf[28] !== 0 || (bitDepth !== 8 && bitDepth !== 16)) throw new Error('only non-interlaced 8/16-bit PNGs');
-  const idat = [];
-  for (let o = 8; o < buf.length; ) {
-    const len = buf.readUInt32BE(o);
-    const type = buf.toString('latin1', o + 4, o + 8);
-    if (type === 'IDAT') idat.push(buf.subarray(o + 8, o + 8 + len));
-    o += 12 + len;
-  }
-  const data = inflateSync(Buffer.concat(idat));
-  const bpp = (bitDepth / 8) * channels;
-  const stride = width * bpp;
-  const out = Buffer.alloc(height * stride);
-  for (let y = 0; y < height; y++) {
-    const type = data[y * (stride + 1)];
-    for (let x = 0; x < stride; x++) {
-      const a = x >= bpp ? out[y * stride + x - bpp] : 0;
-      const b = y > 0 ? out[(y - 1) * stride + x] : 0;
-      const c = x >= bpp && y > 0 ? out[(y - 1) * stride + x - bpp] : 0;
-      const pred = [0, a, b, (a + b) >> 1, paeth(a, b, c)][type];
-      out[y * stride + x] = (data[y * (stride + 1) + 1 + x] + pred) & 0xff;
-    }
-  }
-  const n = width * height * channels;
-  const samples = bitDepth === 16 ? Uint16Array.from({ length: n }, (_, i) => out.readUInt16BE(2 * i)) : new Uint8Array(out);
-  return { width, height, bitDepth, channels, data: samples };
 }

@@ -10,6 +10,10 @@ use maskedfusion::tensorfile::{Array, TensorFile};
 use std::cell::RefCell;
 use std::io::Read;
 
+#[path = "../cases/mod.rs"]
+mod cases;
+pub use cases::*;
+
 /// A reference-fixture file (`MF_FIXTURES_DIR`, resolved by `build.rs`), embedded.
 macro_rules! fixture {
     ($name:literal) => {
@@ -143,16 +147,10 @@ impl Case {
     }
 }
 
-/// An f32 fixture array as a rank-`D` tensor.
-pub fn tensor<const D: usize>(a: &Array<f32>, device: &Device) -> Tensor<D> {
-    assert_eq!(a.shape.len(), D, "rank of {:?}", a.shape);
-    Tensor::from_data(TensorData::new(a.data.clone(), a.shape.clone()), device)
-}
-
-/// An i64 fixture array reshaped to `shape` as an Int tensor.
-pub fn int_tensor<const D: usize>(a: &Array<i64>, shape: [usize; D], device: &Device) -> Tensor<D, Int> {
-    assert_eq!(a.len(), shape.iter().product::<usize>(), "{:?} vs {shape:?}", a.shape);
-    Tensor::from_data(TensorData::new(a.data.clone(), shape), device)
+/// The `full_estimate` fixture case (embedded).
+pub fn full_estimate_case() -> FullEstimate {
+    let case = Case::new("full_estimate", fixture!("full_estimate.safetensors"));
+    FullEstimate::read(case.name, &case.file)
 }
 
 /// A float tensor's values (asynchronous readback).
@@ -165,12 +163,6 @@ pub async fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
 pub async fn int_values<const D: usize>(t: Tensor<D, Int>) -> Vec<i64> {
     let data = t.into_data_async().await.expect("readback");
     data.try_into_vec_as::<i64>().expect("int values")
-}
-
-/// Max absolute difference of two equally long slices.
-pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len(), "length mismatch");
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
 }
 
 /// Compares, logs the max difference and panics past `tol`.
