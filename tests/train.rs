@@ -152,6 +152,44 @@ fn a_run_checkpoints_and_resumes() {
 }
 
 #[test]
+fn segnet_run_follows_its_learning_rate_schedule() {
+    use maskedfusion::train::LrSchedule;
+    use maskedfusion::train::seg::{SegTrainConfig, train_segnet};
+    let dir = std::env::temp_dir().join(format!("mf-train-seg-lr-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let init = dir.join("init.mfb");
+    std::fs::write(&init, common::init_bundle()).unwrap();
+    let schedule = LrSchedule::Cosine { min_lr: 1e-5, warmup: 0.0 };
+    let config = SegTrainConfig {
+        data: vec![shared().join("data/lmo-dev")],
+        init,
+        epochs: 2,
+        lr: 1e-3,
+        lr_schedule: schedule.clone(),
+        batch: 2,
+        max_items_per_epoch: Some(4),
+        checkpoint_every: 1,
+        ..Default::default()
+    };
+    let state = train_segnet(&config, &dir.join("run"), false).unwrap();
+    assert_eq!((state.epoch, state.steps), (2, 4));
+    // Column 5 of the log is the rate each step used: the schedule at 2, 4, 6 and 8 of the
+    // run's 8 images.
+    let log = std::fs::read_to_string(dir.join("run/log.csv")).unwrap();
+    let rates: Vec<f64> = log.lines().skip(1).map(|l| l.split(',').nth(4).unwrap().parse().unwrap()).collect();
+    let want: Vec<f64> = (1..=4).map(|k| schedule.rate(1e-3, k as f64 / 4.0)).collect();
+    assert_eq!(rates, want, "{log}");
+    assert!((rates[3] - 1e-5).abs() < 1e-15 && rates[0] < 1e-3);
+    // A bad schedule is a config error before anything is written.
+    let bad = SegTrainConfig { lr_schedule: LrSchedule::Cosine { min_lr: f64::NAN, warmup: 0.0 }, ..config };
+    let err = train_segnet(&bad, &dir.join("bad"), false).unwrap_err();
+    assert_eq!(err.code(), "INVALID_ARGUMENT", "{err}");
+    assert!(!dir.join("bad").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn segnet_loss_falls_when_overfitting_one_frame() {
     use maskedfusion::nn::SegNet;
     use maskedfusion::pipeline::segnet_input;

@@ -50,6 +50,65 @@ pub fn training_device(name: &str) -> Result<Device> {
     Ok(device.autodiff())
 }
 
+/// The learning rate over a run, a function of how far the run has gone (`progress`, 0 at its
+/// first crop or image, 1 after its last: items done over `epochs × items per epoch`, so a resumed
+/// run picks the schedule up where it stopped). In the training configs as `lr_schedule`, e.g.
+/// `{"kind": "cosine", "min_lr": 1e-5}`; the base rate is the config's `lr`.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum LrSchedule {
+    /// `lr` throughout (the default).
+    #[default]
+    Constant,
+    /// Cosine annealing from `lr` to `min_lr`, after a linear warm-up from `min_lr` over the first
+    /// `warmup` of the run (a fraction, default 0).
+    Cosine {
+        min_lr: f64,
+        #[serde(default)]
+        warmup: f64,
+    },
+    /// `lr × gamma^k` once `k` of the fractions `at` (ascending) have been passed.
+    Step { at: Vec<f64>, gamma: f64 },
+}
+
+impl LrSchedule {
+    /// The rate at `progress` (clamped to 0..=1) for the base rate `lr`.
+    pub fn rate(&self, lr: f64, progress: f64) -> f64 {
+        let p = if progress.is_finite() { progress.clamp(0.0, 1.0) } else { 0.0 };
+        match self {
+            LrSchedule::Constant => lr,
+            &LrSchedule::Cosine { min_lr, warmup } => {
+                let warmup = warmup.clamp(0.0, 1.0);
+                if p < warmup {
+                    return min_lr + (lr - min_lr) * p / warmup;
+                }
+                let t = if warmup < 1.0 { (p - warmup) / (1.0 - warmup) } else { 1.0 };
+                min_lr + (lr - min_lr) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos())
+            }
+            LrSchedule::Step { at, gamma } => lr * gamma.powi(at.iter().filter(|&&a| p >= a).count() as i32),
+        }
+    }
+
+    /// Checks the parameters (a negative or non-finite rate is a config error, not a NaN run).
+    pub fn validate(&self) -> Result<()> {
+        let ok = match self {
+            LrSchedule::Constant => true,
+            &LrSchedule::Cosine { min_lr, warmup } => min_lr.is_finite() && min_lr >= 0.0 && (0.0..=1.0).contains(&warmup),
+            LrSchedule::Step { at, gamma } => {
+                gamma.is_finite() && *gamma > 0.0 && at.iter().all(|a| (0.0..=1.0).contains(a)) && at.windows(2).all(|w| w[0] <= w[1])
+            }
+        };
+        if ok { Ok(()) } else { Err(Error::InvalidArgument(format!("lr_schedule: bad parameters {self:?}"))) }
+    }
+}
+
+/// How far a run is (see [`LrSchedule`]): `position` items into epoch `epoch` of `epochs`, each
+/// of `per_epoch` items.
+pub fn run_progress(epoch: usize, position: usize, epochs: usize, per_epoch: usize) -> f64 {
+    let total = (epochs * per_epoch).max(1);
+    (epoch * per_epoch + position) as f64 / total as f64
+}
+
 /// Writes `data` to `dir/name` through a temporary file and a rename, so an interrupted run
 /// never leaves a torn checkpoint.
 pub fn write_atomic(dir: &Path, name: &str, data: &[u8]) -> Result<()> {
@@ -184,5 +243,46 @@ impl RunFolder {
 
     pub fn out(&self) -> &Path {
         &self.out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn learning_rate_schedules() {
+        let (lr, min) = (1e-3, 1e-5);
+        assert_eq!(LrSchedule::Constant.rate(lr, 0.7), lr);
+        let cosine = LrSchedule::Cosine { min_lr: min, warmup: 0.0 };
+        assert!((cosine.rate(lr, 0.0) - lr).abs() < 1e-15);
+        assert!((cosine.rate(lr, 0.5) - (lr + min) / 2.0).abs() < 1e-12);
+        assert!((cosine.rate(lr, 1.0) - min).abs() < 1e-15);
+        // Past the end (an epoch's last step) and garbage progress stay in range.
+        assert!((cosine.rate(lr, 1.3) - min).abs() < 1e-15);
+        assert_eq!(cosine.rate(lr, f64::NAN), lr);
+        let rates: Vec<f64> = (0..=20).map(|i| cosine.rate(lr, i as f64 / 20.0)).collect();
+        assert!(rates.windows(2).all(|w| w[1] <= w[0]), "{rates:?}");
+        // Warm-up: linear from min_lr to lr over the first 10 %, then the cosine over the rest.
+        let warm = LrSchedule::Cosine { min_lr: min, warmup: 0.1 };
+        assert!((warm.rate(lr, 0.0) - min).abs() < 1e-15);
+        assert!((warm.rate(lr, 0.05) - (lr + min) / 2.0).abs() < 1e-12);
+        assert!((warm.rate(lr, 0.1) - lr).abs() < 1e-15);
+        assert!((warm.rate(lr, 0.55) - (lr + min) / 2.0).abs() < 1e-12);
+        let step = LrSchedule::Step { at: vec![0.5, 0.75], gamma: 0.1 };
+        assert_eq!(step.rate(lr, 0.49), lr);
+        assert!((step.rate(lr, 0.5) - 1e-4).abs() < 1e-15);
+        assert!((step.rate(lr, 0.9) - 1e-5).abs() < 1e-15);
+        // Progress counts items over the whole run, so a resumed run continues the curve.
+        assert_eq!(run_progress(1, 50, 4, 100), 0.375);
+        assert_eq!(run_progress(0, 0, 0, 0), 0.0);
+        // The config form, and its checks.
+        let parsed: LrSchedule = serde_json::from_str(r#"{"kind": "cosine", "min_lr": 1e-5}"#).unwrap();
+        assert_eq!(parsed, cosine);
+        assert!(serde_json::from_str::<LrSchedule>(r#"{"kind": "cosine", "min": 1e-5}"#).is_err());
+        assert!(LrSchedule::Cosine { min_lr: -1.0, warmup: 0.0 }.validate().is_err());
+        assert!(LrSchedule::Step { at: vec![0.8, 0.2], gamma: 0.1 }.validate().is_err());
+        assert!(LrSchedule::Step { at: vec![0.5], gamma: 0.0 }.validate().is_err());
+        assert!(cosine.validate().is_ok() && step.validate().is_ok());
     }
 }

@@ -36,6 +36,8 @@ pub struct PoseTrainConfig {
     pub init: PathBuf,
     pub epochs: usize,
     pub lr: f64,
+    /// The learning rate over the run ([`super::LrSchedule`]; `lr` is its base rate).
+    pub lr_schedule: super::LrSchedule,
     /// Crops per optimiser step (gradients accumulated).
     pub batch: usize,
     pub seed: u64,
@@ -67,6 +69,7 @@ impl Default for PoseTrainConfig {
             init: PathBuf::new(),
             epochs: 10,
             lr: 1e-4,
+            lr_schedule: super::LrSchedule::Constant,
             batch: 8,
             seed: 1,
             model_points: 500,
@@ -397,6 +400,7 @@ impl PoseData {
 
 /// Trains PoseNet per `config`, in (and resuming from) the run folder `out`.
 pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Result<TrainState> {
+    config.lr_schedule.validate()?;
     let mut run = super::RunFolder::open(out, config, &config.init, "posenet.bpk", POSENET, "epoch,step,loss,dis_m,w,seconds")?;
     let header = run.header.clone();
     let parallel = DataParallel::<PoseNet>::new(super::training_devices(&config.device)?)?;
@@ -434,7 +438,8 @@ pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Re
                 .map(|(index, examples)| PoseShare { index, fraction: examples.len() as f32 / total, examples, w: weight.w })
                 .collect();
             let (outputs, grads) = parallel.step(&posenet, shares)?;
-            posenet = optim.step(config.lr, posenet, grads);
+            let lr = config.lr_schedule.rate(config.lr, super::run_progress(run.state.epoch, run.state.position, config.epochs, per_epoch));
+            posenet = optim.step(lr, posenet, grads);
             run.state.steps += 1;
             let seconds = run.seconds();
             for (loss, dis) in outputs.iter().flat_map(|o| o.losses.iter().zip(&o.metrics)) {
@@ -472,6 +477,7 @@ pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Re
                 init: out.join("bundle.mfb"),
                 epochs: config.refine_epochs,
                 lr: config.lr,
+                lr_schedule: config.lr_schedule.clone(),
                 batch: config.batch,
                 seed: config.seed,
                 model_points: config.model_points,

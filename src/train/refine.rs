@@ -31,6 +31,8 @@ pub struct RefineTrainConfig {
     pub init: PathBuf,
     pub epochs: usize,
     pub lr: f64,
+    /// The learning rate over the run ([`super::LrSchedule`]; `lr` is its base rate).
+    pub lr_schedule: super::LrSchedule,
     pub batch: usize,
     pub seed: u64,
     /// Refiner passes per example (DenseFusion trains with 2).
@@ -53,6 +55,7 @@ impl Default for RefineTrainConfig {
             init: PathBuf::new(),
             epochs: 10,
             lr: 1e-4,
+            lr_schedule: super::LrSchedule::Constant,
             batch: 8,
             seed: 1,
             iterations: 2,
@@ -194,6 +197,7 @@ impl InferenceStep for RefinerTraining {
 }
 
 pub fn train_refiner(config: &RefineTrainConfig, out: &Path, progress: bool) -> Result<TrainState> {
+    config.lr_schedule.validate()?;
     let mut run = super::RunFolder::open(out, config, &config.init, "refiner.bpk", REFINER, "epoch,step,loss,dis_m,iterations,seconds")?;
     let header = run.header.clone();
     let parallel = DataParallel::<RefinerTraining>::new(super::training_devices(&config.device)?)?;
@@ -229,7 +233,8 @@ pub fn train_refiner(config: &RefineTrainConfig, out: &Path, progress: bool) -> 
                 .map(|(index, examples)| RefineShare { index, examples, iterations: config.iterations })
                 .collect();
             let (outputs, grads) = parallel.step(&model, shares)?;
-            model = optim.step(config.lr, model, grads);
+            let lr = config.lr_schedule.rate(config.lr, super::run_progress(run.state.epoch, run.state.position, config.epochs, per_epoch));
+            model = optim.step(lr, model, grads);
             let (epoch, steps, seconds) = (run.state.epoch, run.state.steps, run.seconds());
             for (last, passes) in outputs.iter().flat_map(|o| o.losses.iter().zip(&o.metrics)) {
                 run.log(format_args!("{epoch},{steps},{last:.6},{last:.6},{passes},{seconds:.1}"))?;

@@ -29,6 +29,8 @@ pub struct SegTrainConfig {
     pub init: PathBuf,
     pub epochs: usize,
     pub lr: f64,
+    /// The learning rate over the run ([`super::LrSchedule`]; `lr` is its base rate).
+    pub lr_schedule: super::LrSchedule,
     pub batch: usize,
     pub seed: u64,
     pub max_items_per_epoch: Option<usize>,
@@ -52,6 +54,7 @@ impl Default for SegTrainConfig {
             init: PathBuf::new(),
             epochs: 10,
             lr: 1e-3,
+            lr_schedule: super::LrSchedule::Constant,
             batch: 4,
             seed: 1,
             max_items_per_epoch: None,
@@ -183,6 +186,7 @@ impl InferenceStep for SegNet {
 }
 
 pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Result<TrainState> {
+    config.lr_schedule.validate()?;
     let mut run = super::RunFolder::open(out, config, &config.init, "segnet.bpk", SEGNET, "epoch,step,loss,pixel_error,lr,seconds")?;
     let header = run.header.clone();
     let factor = header.segmentation_downscale.max(1);
@@ -252,14 +256,15 @@ pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Resu
                 .map(|(index, images)| SegShare { index, images, weight_total })
                 .collect();
             let (outputs, grads) = parallel.step(&segnet, shares)?;
-            segnet = optim.step(config.lr, segnet, grads);
+            let lr = config.lr_schedule.rate(config.lr, super::run_progress(run.state.epoch, run.state.position, config.epochs, per_epoch));
+            segnet = optim.step(lr, segnet, grads);
             let values: Vec<f32> = outputs.iter().flat_map(|o| o.losses.iter().copied()).collect();
             let errors: Vec<f64> = outputs.iter().flat_map(|o| o.metrics.iter().map(|&e| e as f64)).collect();
             run.state.steps += 1;
             let value: f32 = values.iter().sum();
             let err = errors.iter().sum::<f64>() / errors.len().max(1) as f64;
             let (epoch, steps, seconds) = (run.state.epoch, run.state.steps, run.seconds());
-            run.log(format_args!("{epoch},{steps},{value:.6},{err:.6},{},{seconds:.1}", config.lr))?;
+            run.log(format_args!("{epoch},{steps},{value:.6},{err:.6},{lr:e},{seconds:.1}"))?;
             if run.state.steps % config.checkpoint_every.max(1) == 0 {
                 run.checkpoint(&weights::save_bytes(&segnet.valid())?, &optim)?;
             }
