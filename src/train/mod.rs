@@ -280,6 +280,8 @@ mod tests {
         let parsed: LrSchedule = serde_json::from_str(r#"{"kind": "cosine", "min_lr": 1e-5}"#).unwrap();
         assert_eq!(parsed, cosine);
         assert!(serde_json::from_str::<LrSchedule>(r#"{"kind": "cosine", "min": 1e-5}"#).is_err());
+        assert!(serde_json::from_str::<LrSchedule>(r#"{"kind": "cosine", "min_lr": 1e-5, "warm_up": 0.1}"#).is_err());
+        assert!(serde_json::from_str::<LrSchedule>(r#"{"kind": "linear"}"#).is_err());
         assert!(LrSchedule::Cosine { min_lr: -1.0, warmup: 0.0 }.validate().is_err());
         assert!(LrSchedule::Step { at: vec![0.8, 0.2], gamma: 0.1 }.validate().is_err());
         assert!(LrSchedule::Step { at: vec![0.5], gamma: 0.0 }.validate().is_err());
