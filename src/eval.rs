@@ -41,6 +41,14 @@ pub struct Row {
     pub lt_2cm: f64,
     /// Mean ADD(-S) over the detected instances, metres.
     pub mean_err_m: f64,
+    /// Median translation error ‖t̂ − t‖ over the detected instances, metres.
+    #[serde(default = "nan")]
+    pub median_trans_err_m: f64,
+    /// Median rotation error (geodesic angle between R̂ and R) over the detected instances of
+    /// non-symmetric classes, degrees; `None` when there is none (a symmetric class's rotation
+    /// is only defined up to its symmetries, so its angle says little).
+    #[serde(default)]
+    pub median_rot_err_deg: Option<f64>,
     /// Instances the pipeline produced no pose for.
     pub missed: usize,
     /// Mean segmentation IoU (SegNet's class mask vs the union of the class's annotated visible
@@ -82,6 +90,28 @@ pub struct Instance {
     pub adds_m: Option<f64>,
     /// ADD(-S) < 0.1·diameter.
     pub pass_01d: bool,
+    /// ‖t̂ − t‖, metres; `None` when no pose was produced.
+    #[serde(default)]
+    pub trans_err_m: Option<f64>,
+    /// Geodesic angle between the estimated and the annotated rotation, degrees (for symmetric
+    /// classes the raw angle, not reduced by the symmetry); `None` when no pose was produced.
+    #[serde(default)]
+    pub rot_err_deg: Option<f64>,
+}
+
+fn nan() -> f64 {
+    f64::NAN
+}
+
+/// Median of the finite values (`NaN` when there is none).
+fn median(values: &[f64]) -> f64 {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
 }
 
 #[derive(Default)]
@@ -91,6 +121,10 @@ struct Acc {
     err: Vec<f64>,
     missed: usize,
     iou: Vec<f64>,
+    /// Translation errors (m) of the detected instances.
+    trans: Vec<f64>,
+    /// Rotation errors (degrees) of the detected instances of non-symmetric classes.
+    rot: Vec<f64>,
 }
 
 impl Acc {
@@ -106,6 +140,8 @@ impl Acc {
             auc_adds: metrics::vocap_auc(&self.adds, metrics::YCB_AUC_MAX),
             lt_2cm: metrics::fraction_below(&self.adds, metrics::YCB_LT_THRESHOLD),
             mean_err_m: if finite.is_empty() { f64::NAN } else { finite.iter().sum::<f64>() / finite.len() as f64 },
+            median_trans_err_m: median(&self.trans),
+            median_rot_err_deg: (!self.rot.is_empty()).then(|| median(&self.rot)),
             missed: self.missed,
             seg_iou: (!self.iou.is_empty()).then(|| self.iou.iter().sum::<f64>() / self.iou.len() as f64),
         }
@@ -345,7 +381,7 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
                 let acc = &mut per[*c];
                 let pts = &points[*c];
                 let est = result.objects.iter().find(|o| o.class_index == *c);
-                let mut instance = Instance { frame: frame_name.clone(), obj_id: gt.obj_id, err_m: None, adds_m: None, pass_01d: false };
+                let mut instance = Instance { frame: frame_name.clone(), obj_id: gt.obj_id, err_m: None, adds_m: None, pass_01d: false, trans_err_m: None, rot_err_deg: None };
                 match est {
                     Some(e) => {
                         let symmetric = classes[*c].symmetric;
@@ -355,7 +391,14 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
                         acc.add_pass.push(pass);
                         acc.adds.push(adds);
                         acc.err.push(lm);
-                        instance = Instance { err_m: Some(lm), adds_m: Some(adds), pass_01d: pass, ..instance };
+                        let (te, tg) = (e.pose.translation, gt.pose.translation);
+                        let trans = (0..3).map(|j| (te[j] - tg[j]).powi(2)).sum::<f64>().sqrt();
+                        let rot = e.pose.rotation_angle_to(&gt.pose).to_degrees();
+                        acc.trans.push(trans);
+                        if !symmetric {
+                            acc.rot.push(rot);
+                        }
+                        instance = Instance { err_m: Some(lm), adds_m: Some(adds), pass_01d: pass, trans_err_m: Some(trans), rot_err_deg: Some(rot), ..instance };
                     }
                     None => {
                         acc.add_pass.push(false);
@@ -386,6 +429,8 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
         all.err.extend(&acc.err);
         all.missed += acc.missed;
         all.iou.extend(&acc.iou);
+        all.trans.extend(&acc.trans);
+        all.rot.extend(&acc.rot);
     }
     let curve_mm = (0..=100).map(|mm| metrics::fraction_below(&all.adds, mm as f64 / 1000.0 + 1e-12)).collect();
     Ok(Report {
@@ -419,7 +464,7 @@ impl Report {
     /// The table as Markdown (the paper's columns).
     pub fn markdown(&self) -> String {
         let mut s = format!(
-            "Dataset `{}`, masks: {}, {} frames.\n\n| object | n | ADD(-S) < 0.1d | ADD-S AUC (10 cm) | ADD-S < 2 cm | mean error (mm) | missed | seg. IoU |\n|---|---:|---:|---:|---:|---:|---:|---:|\n",
+            "Dataset `{}`, masks: {}, {} frames.\n\n| object | n | ADD(-S) < 0.1d | ADD-S AUC (10 cm) | ADD-S < 2 cm | mean error (mm) | median t error (mm) | median R error (°) | missed | seg. IoU |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
             self.dataset,
             match self.masks {
                 MaskSource::Gt => "ground truth",
@@ -429,13 +474,15 @@ impl Report {
         );
         for r in self.objects.iter().chain(std::iter::once(&self.overall)) {
             s += &format!(
-                "| {} | {} | {:.1} % | {:.1} % | {:.1} % | {} | {} | {} |\n",
+                "| {} | {} | {:.1} % | {:.1} % | {:.1} % | {} | {} | {} | {} | {} |\n",
                 r.name,
                 r.count,
                 100.0 * r.add_01d,
                 100.0 * r.auc_adds,
                 100.0 * r.lt_2cm,
                 if r.mean_err_m.is_finite() { format!("{:.1}", 1000.0 * r.mean_err_m) } else { "–".to_string() },
+                if r.median_trans_err_m.is_finite() { format!("{:.1}", 1000.0 * r.median_trans_err_m) } else { "–".to_string() },
+                r.median_rot_err_deg.filter(|v| v.is_finite()).map_or("–".to_string(), |v| format!("{v:.1}")),
                 r.missed,
                 r.seg_iou.map_or("–".to_string(), |v| format!("{:.1} %", 100.0 * v))
             );
@@ -494,8 +541,20 @@ mod tests {
 
     #[test]
     fn rows_count_misses_as_failures() {
-        let acc = Acc { add_pass: vec![true, false, false, true], adds: vec![0.0, 0.01, f64::INFINITY, 0.03], err: vec![0.001, 0.05, f64::INFINITY, 0.002], missed: 1, iou: vec![] };
+        let acc = Acc {
+            add_pass: vec![true, false, false, true],
+            adds: vec![0.0, 0.01, f64::INFINITY, 0.03],
+            err: vec![0.001, 0.05, f64::INFINITY, 0.002],
+            missed: 1,
+            iou: vec![],
+            trans: vec![0.004, 0.001, 0.009],
+            rot: vec![10.0, 2.0, 4.0, 30.0],
+        };
         let r = acc.row("x".into(), Some(1));
+        assert!((r.median_trans_err_m - 0.004).abs() < 1e-15, "odd count: the middle value");
+        assert_eq!(r.median_rot_err_deg, Some(7.0), "even count: the mean of the middle two");
+        let empty = Acc::default().row("e".into(), None);
+        assert!(empty.median_trans_err_m.is_nan() && empty.median_rot_err_deg.is_none());
         assert_eq!((r.count, r.missed), (4, 1));
         assert!((r.add_01d - 0.5).abs() < 1e-12);
         assert!((r.lt_2cm - 0.5).abs() < 1e-12);
@@ -504,6 +563,7 @@ mod tests {
         assert!((r.auc_adds - metrics::vocap_auc(&[0.0, 0.01, f64::INFINITY, 0.03], 0.1)).abs() < 1e-12);
         let report = Report { dataset: "d".into(), masks: MaskSource::Gt, frames: 1, objects: vec![r.clone()], overall: r, ms: BTreeMap::new(), curve_mm: vec![0.0; 101], instances: vec![], false_positives: 0 };
         assert!(report.markdown().contains("| x | 4 | 50.0 % |"));
+        assert!(report.markdown().contains("| 17.7 | 4.0 | 7.0 | 1 |"), "{}", report.markdown());
     }
 
     #[test]

@@ -125,6 +125,20 @@ fn evaluates_every_visible_instance_of_lmo_dev() {
     for i in &report.instances {
         let (err, adds) = (i.err_m.unwrap(), i.adds_m.unwrap());
         assert!(err.is_finite() && (symmetric(i.obj_id) || adds <= err + 1e-12), "{i:?}: ADD-S ≤ ADD");
+        // Triangle inequality: every model point moves by at most ‖Δt‖ + 2·sin(θ/2)·‖m‖, and no
+        // model point of these (roughly centred) models is a diameter away from the origin.
+        let (t, deg) = (i.trans_err_m.unwrap(), i.rot_err_deg.unwrap());
+        assert!(t >= 0.0 && (0.0..=180.0).contains(&deg), "{i:?}");
+        let diameter = est.classes().iter().find(|c| c.obj_id == i.obj_id).unwrap().diameter;
+        if !symmetric(i.obj_id) {
+            assert!(err <= t + 2.0 * (deg.to_radians() / 2.0).sin() * diameter + 1e-9, "{i:?}: ADD within the bound of its t and R errors");
+        }
     }
+    let mut ts: Vec<f64> = report.instances.iter().map(|i| i.trans_err_m.unwrap()).collect();
+    ts.sort_by(f64::total_cmp);
+    let n = ts.len();
+    let median = if n % 2 == 1 { ts[n / 2] } else { 0.5 * (ts[n / 2 - 1] + ts[n / 2]) };
+    assert!((report.overall.median_trans_err_m - median).abs() < 1e-12, "the overall row's median translation error is its instances'");
+    assert!(report.overall.median_rot_err_deg.is_some_and(|d| d.is_finite()));
     assert_eq!(report.markdown().lines().filter(|l| l.starts_with("| ")).count(), 2 + report.objects.len());
 }

@@ -180,7 +180,12 @@ fn segnet_run_follows_its_learning_rate_schedule() {
     let rates: Vec<f64> = log.lines().skip(1).map(|l| l.split(',').nth(4).unwrap().parse().unwrap()).collect();
     let want: Vec<f64> = (1..=4).map(|k| schedule.rate(1e-3, k as f64 / 4.0)).collect();
     assert_eq!(rates, want, "{log}");
-    assert!((rates[3] - 1e-5).abs() < 1e-15 && rates[0] < 1e-3);
+    // Independently of `rate`: the cosine from 1e-3 to 1e-5 at a quarter, half and all of the run.
+    let cosine = |p: f64| 1e-5 + (1e-3 - 1e-5) * 0.5 * (1.0 + (std::f64::consts::PI * p).cos());
+    for (k, p) in [(0, 0.25), (1, 0.5), (3, 1.0)] {
+        assert!((rates[k] - cosine(p)).abs() < 1e-15, "step {k}: rate {} against {}", rates[k], cosine(p));
+    }
+    assert!((rates[1] - (1e-3 + 1e-5) / 2.0).abs() < 1e-15 && (rates[3] - 1e-5).abs() < 1e-15);
     // A bad schedule is a config error before anything is written.
     let bad = SegTrainConfig { lr_schedule: LrSchedule::Cosine { min_lr: f64::NAN, warmup: 0.0 }, ..config };
     let err = train_segnet(&bad, &dir.join("bad"), false).unwrap_err();
