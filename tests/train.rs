@@ -254,6 +254,73 @@ fn refiner_loss_falls_when_overfitting_one_crop() {
         }
     }
     assert!(first[24] < 0.7 * first[0], "{first:?}");
+
+    // Started at the identity correction, a second pass sees what the first saw (the pose did not
+    // move), and training still lowers the loss (the zeroed layers get gradients).
+    let mut refiner = PoseRefineNet::new(&config.refiner, &device).unwrap().with_identity_output();
+    let mut optim = AdamConfig::new().init();
+    let mut first = Vec::new();
+    for step in 0..25 {
+        let (losses, grads) = refine_step(&posenet, &refiner, &ex, 2, &device).unwrap();
+        if step == 0 {
+            assert!((losses[0] - losses[1]).abs() <= 1e-6 * losses[0], "identity: both passes see one pose: {losses:?}");
+        }
+        first.push(losses[0]);
+        for g in grads {
+            refiner = optim.step(1e-3, refiner, g);
+        }
+    }
+    assert!(first[24] < 0.7 * first[0], "identity start: {first:?}");
+}
+
+/// `identity_start`: a fresh refiner run starts at "no correction" (with lr 0 it stays there, so
+/// the run's bundle holds exactly that start); without it the init's random heads are kept.
+#[test]
+fn refiner_run_can_start_at_the_identity_correction() {
+    use maskedfusion::bundle::REFINER;
+    use maskedfusion::nn::PoseRefineNet;
+    use maskedfusion::train::refine::{RefineTrainConfig, train_refiner};
+    let dir = std::env::temp_dir().join(format!("mf-train-refine-identity-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let init = dir.join("init.mfb");
+    std::fs::write(&init, common::init_bundle()).unwrap();
+    let config = RefineTrainConfig {
+        data: vec![shared().join("data/lmo-dev")],
+        objects: shared().join("objects/lm"),
+        init,
+        epochs: 1,
+        lr: 0.0,
+        batch: 2,
+        max_items_per_epoch: Some(2),
+        identity_start: true,
+        ..Default::default()
+    };
+    let device = Device::flex();
+    let corrections = |run: &str| {
+        let bundle = Bundle::from_bytes(&std::fs::read(dir.join(run).join("bundle.mfb")).unwrap()).unwrap();
+        let refiner = weights::load_bytes(PoseRefineNet::new(&bundle.header.config.refiner, &device).unwrap(), bundle.section(REFINER).unwrap()).unwrap();
+        let k = bundle.header.classes.len();
+        let n = 30;
+        let points = Tensor::<3>::random([k, n, 3], burn::tensor::Distribution::Uniform(-0.1, 0.1), &device);
+        let embedding = Tensor::<3>::random([k, refiner.embedding, n], burn::tensor::Distribution::Uniform(-1.0, 1.0), &device);
+        let obj = Tensor::<1, Int>::from_data(TensorData::new((0..k as i64).collect::<Vec<_>>(), [k]), &device);
+        let out = refiner.forward(points, embedding, obj).unwrap();
+        let q = out.rotation.into_data().try_to_vec::<f32>().unwrap();
+        let t = out.translation.into_data().try_to_vec::<f32>().unwrap();
+        (q, t, k)
+    };
+    train_refiner(&config, &dir.join("identity"), false).unwrap();
+    let (q, t, k) = corrections("identity");
+    assert_eq!(q, [1.0, 0.0, 0.0, 0.0].repeat(k), "every object's rotation correction is the identity");
+    assert_eq!(t, vec![0.0; 3 * k]);
+    train_refiner(&RefineTrainConfig { identity_start: false, ..config.clone() }, &dir.join("plain"), false).unwrap();
+    let (q, _, _) = corrections("plain");
+    assert!(q.chunks(4).any(|q| q[1..].iter().any(|v| v.abs() > 1e-4)), "the init's random heads: {q:?}");
+    // A negative base rate is a config error.
+    let err = train_refiner(&RefineTrainConfig { lr: -1e-4, ..config }, &dir.join("bad"), false).unwrap_err();
+    assert_eq!(err.code(), "INVALID_ARGUMENT", "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The whole recipe on a tiny rendered set: PoseNet's loss falls over epochs, and once the

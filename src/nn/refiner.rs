@@ -79,6 +79,25 @@ impl PoseRefineNet {
         })
     }
 
+    /// The same network with the last layer of both heads zeroed and the rotation head's bias set
+    /// to the identity quaternion (1, 0, 0, 0) for every object: it then returns "no correction"
+    /// for any input, so refining with it leaves the pose as it is. A start for training (the
+    /// refiner's job is a residual; a random start first rotates every estimate away from
+    /// PoseNet's): the zeroed layers' inputs are not zero, so their gradients are not either, and
+    /// the earlier layers get gradients as soon as those layers move.
+    pub fn with_identity_output(mut self) -> Self {
+        fn zeroed(layer: &mut Linear, bias: Tensor<1>) {
+            let weight = layer.weight.val();
+            layer.weight = burn::module::Param::from_tensor(weight.zeros_like());
+            layer.bias = Some(burn::module::Param::from_tensor(bias));
+        }
+        let device = self.r.conv3.weight.val().device();
+        let identity: Vec<f32> = (0..self.num_objects).flat_map(|_| [1.0, 0.0, 0.0, 0.0]).collect();
+        zeroed(&mut self.r.conv3, Tensor::from_data(TensorData::new(identity, [4 * self.num_objects]), &device));
+        zeroed(&mut self.t.conv3, Tensor::zeros([3 * self.num_objects], &device));
+        self
+    }
+
     /// `points [b, n, 3]` (in the current estimate's object frame), `embedding [b, e, n]` (the
     /// PoseNet's), `obj [b]` → the pose correction. Shapes are checked; `obj` values are the
     /// caller's contract.
@@ -132,4 +151,29 @@ pub struct RefinerColour {
     conv5: Tensor<3>,
     batch: usize,
     points: usize,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::NetConfig;
+
+    #[test]
+    fn identity_output_returns_no_correction_for_every_object() {
+        let device = Device::flex();
+        let mut config = NetConfig::lite().refiner;
+        config.num_objects = 3;
+        let refiner = PoseRefineNet::new(&config, &device).unwrap();
+        let n = 40;
+        let points = Tensor::<3>::random([3, n, 3], burn::tensor::Distribution::Uniform(-0.1, 0.1), &device);
+        let embedding = Tensor::<3>::random([3, config.embedding, n], burn::tensor::Distribution::Uniform(-1.0, 1.0), &device);
+        let obj = Tensor::<1, Int>::from_data(TensorData::new(vec![0i64, 1, 2], [3]), &device);
+        let values = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap();
+        // A random refiner corrects: its rotation is no identity.
+        let random = refiner.forward(points.clone(), embedding.clone(), obj.clone()).unwrap();
+        assert!(values(random.rotation).chunks(4).all(|q| q[1..].iter().any(|v| v.abs() > 1e-4)));
+        let identity = refiner.with_identity_output().forward(points, embedding, obj).unwrap();
+        assert_eq!(values(identity.rotation), [1.0, 0.0, 0.0, 0.0].repeat(3));
+        assert_eq!(values(identity.translation), vec![0.0; 9]);
+    }
 }

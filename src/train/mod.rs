@@ -100,6 +100,15 @@ impl LrSchedule {
         };
         if ok { Ok(()) } else { Err(Error::InvalidArgument(format!("lr_schedule: bad parameters {self:?}"))) }
     }
+
+    /// [`LrSchedule::validate`] and the base rate `lr` (finite, ≥ 0; 0 leaves the weights as
+    /// they are).
+    pub fn validate_with(&self, lr: f64) -> Result<()> {
+        if !(lr.is_finite() && lr >= 0.0) {
+            return Err(Error::InvalidArgument(format!("lr must be a finite rate ≥ 0, got {lr}")));
+        }
+        self.validate()
+    }
 }
 
 /// How far a run is (see [`LrSchedule`]): `position` items into epoch `epoch` of `epochs`, each
@@ -204,6 +213,11 @@ impl RunFolder {
         Ok(bytes.to_vec())
     }
 
+    /// Whether the run goes on from its own checkpoint (rather than from the init bundle).
+    pub fn resumed(&self) -> bool {
+        self.resume
+    }
+
     /// A fresh Adam optimiser, or the checkpointed one when resuming.
     pub fn optimizer(&self) -> Result<ModuleOptimizer> {
         let optim = AdamConfig::new().init();
@@ -286,5 +300,11 @@ mod tests {
         assert!(LrSchedule::Step { at: vec![0.8, 0.2], gamma: 0.1 }.validate().is_err());
         assert!(LrSchedule::Step { at: vec![0.5], gamma: 0.0 }.validate().is_err());
         assert!(cosine.validate().is_ok() && step.validate().is_ok());
+        // The base rate: 0 is allowed (a run that moves nothing), negative or non-finite is not.
+        assert!(cosine.validate_with(0.0).is_ok() && cosine.validate_with(1e-3).is_ok());
+        for bad in [-1e-4, f64::NAN, f64::INFINITY] {
+            assert_eq!(LrSchedule::Constant.validate_with(bad).unwrap_err().code(), "INVALID_ARGUMENT", "{bad}");
+        }
+        assert!(LrSchedule::Cosine { min_lr: -1.0, warmup: 0.0 }.validate_with(1e-3).is_err());
     }
 }

@@ -400,7 +400,7 @@ impl PoseData {
 
 /// Trains PoseNet per `config`, in (and resuming from) the run folder `out`.
 pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Result<TrainState> {
-    config.lr_schedule.validate()?;
+    config.lr_schedule.validate_with(config.lr)?;
     let mut run = super::RunFolder::open(out, config, &config.init, "posenet.bpk", POSENET, "epoch,step,loss,dis_m,w,seconds")?;
     let header = run.header.clone();
     let parallel = DataParallel::<PoseNet>::new(super::training_devices(&config.device)?)?;

@@ -45,6 +45,10 @@ pub struct RefineTrainConfig {
     /// (data-parallel, see `training_devices`).
     pub device: String,
     pub augment: Augment,
+    /// A fresh run (not a resume) starts the refiner at the identity correction
+    /// ([`PoseRefineNet::with_identity_output`]) instead of the init bundle's heads as they are.
+    /// Off by default, as in DenseFusion's recipe.
+    pub identity_start: bool,
 }
 
 impl Default for RefineTrainConfig {
@@ -65,6 +69,7 @@ impl Default for RefineTrainConfig {
             device: "flex".into(),
             checkpoint_every: 200,
             augment: Augment::default(),
+            identity_start: false,
         }
     }
 }
@@ -197,7 +202,7 @@ impl InferenceStep for RefinerTraining {
 }
 
 pub fn train_refiner(config: &RefineTrainConfig, out: &Path, progress: bool) -> Result<TrainState> {
-    config.lr_schedule.validate()?;
+    config.lr_schedule.validate_with(config.lr)?;
     let mut run = super::RunFolder::open(out, config, &config.init, "refiner.bpk", REFINER, "epoch,step,loss,dis_m,iterations,seconds")?;
     let header = run.header.clone();
     let parallel = DataParallel::<RefinerTraining>::new(super::training_devices(&config.device)?)?;
@@ -205,7 +210,11 @@ pub fn train_refiner(config: &RefineTrainConfig, out: &Path, progress: bool) -> 
     let posenet_bytes = run.bundle()?.section(POSENET).ok_or_else(|| Error::InvalidWeights("init bundle has no PoseNet".into()))?.to_vec();
     // Frozen: its forward pass records no autodiff graph, and it never gets gradients.
     let posenet = weights::load_bytes(PoseNet::new(&header.config.posenet, &device)?, &posenet_bytes)?.freeze();
-    let refiner = weights::load_bytes(PoseRefineNet::new(&header.config.refiner, &device)?, &run.start_weights()?)?.train();
+    let mut refiner = weights::load_bytes(PoseRefineNet::new(&header.config.refiner, &device)?, &run.start_weights()?)?;
+    if config.identity_start && !run.resumed() {
+        refiner = refiner.with_identity_output();
+    }
+    let refiner = refiner.train();
     let mut model = RefinerTraining { refiner, posenet };
     let mut optim = run.optimizer()?;
     let mut data = PoseData::open(&config.data, &config.objects, &header, config.model_points, config.min_visib)?;

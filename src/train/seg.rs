@@ -186,7 +186,7 @@ impl InferenceStep for SegNet {
 }
 
 pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Result<TrainState> {
-    config.lr_schedule.validate()?;
+    config.lr_schedule.validate_with(config.lr)?;
     let mut run = super::RunFolder::open(out, config, &config.init, "segnet.bpk", SEGNET, "epoch,step,loss,pixel_error,lr,seconds")?;
     let header = run.header.clone();
     let factor = header.segmentation_downscale.max(1);
