@@ -39,11 +39,14 @@ pub struct Row {
     pub auc_adds: f64,
     /// Fraction with ADD-S < 0.02 m.
     pub lt_2cm: f64,
-    /// Mean ADD(-S) over the detected instances, metres.
+    /// Mean ADD(-S) over the detected instances, metres (`NaN` when there is none, written as
+    /// JSON `null`, read back as `NaN`).
+    #[serde(deserialize_with = "null_as_nan")]
     pub mean_err_m: f64,
-    /// Median translation error ‖t̂ − t‖ over the detected instances, metres.
-    #[serde(default = "nan")]
-    pub median_trans_err_m: f64,
+    /// Median translation error ‖t̂ − t‖ over the detected instances, metres; `None` when there
+    /// is none.
+    #[serde(default)]
+    pub median_trans_err_m: Option<f64>,
     /// Median rotation error (geodesic angle between R̂ and R) over the detected instances of
     /// non-symmetric classes, degrees; `None` when there is none (a symmetric class's rotation
     /// is only defined up to its symmetries, so its angle says little).
@@ -99,8 +102,9 @@ pub struct Instance {
     pub rot_err_deg: Option<f64>,
 }
 
-fn nan() -> f64 {
-    f64::NAN
+/// An `f64` that JSON writes as `null` when it is `NaN`.
+fn null_as_nan<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// Median of the finite values (`NaN` when there is none).
@@ -140,7 +144,7 @@ impl Acc {
             auc_adds: metrics::vocap_auc(&self.adds, metrics::YCB_AUC_MAX),
             lt_2cm: metrics::fraction_below(&self.adds, metrics::YCB_LT_THRESHOLD),
             mean_err_m: if finite.is_empty() { f64::NAN } else { finite.iter().sum::<f64>() / finite.len() as f64 },
-            median_trans_err_m: median(&self.trans),
+            median_trans_err_m: (!self.trans.is_empty()).then(|| median(&self.trans)),
             median_rot_err_deg: (!self.rot.is_empty()).then(|| median(&self.rot)),
             missed: self.missed,
             seg_iou: (!self.iou.is_empty()).then(|| self.iou.iter().sum::<f64>() / self.iou.len() as f64),
@@ -481,7 +485,7 @@ impl Report {
                 100.0 * r.auc_adds,
                 100.0 * r.lt_2cm,
                 if r.mean_err_m.is_finite() { format!("{:.1}", 1000.0 * r.mean_err_m) } else { "–".to_string() },
-                if r.median_trans_err_m.is_finite() { format!("{:.1}", 1000.0 * r.median_trans_err_m) } else { "–".to_string() },
+                r.median_trans_err_m.filter(|v| v.is_finite()).map_or("–".to_string(), |v| format!("{:.1}", 1000.0 * v)),
                 r.median_rot_err_deg.filter(|v| v.is_finite()).map_or("–".to_string(), |v| format!("{v:.1}")),
                 r.missed,
                 r.seg_iou.map_or("–".to_string(), |v| format!("{:.1} %", 100.0 * v))
@@ -551,10 +555,14 @@ mod tests {
             rot: vec![10.0, 2.0, 4.0, 30.0],
         };
         let r = acc.row("x".into(), Some(1));
-        assert!((r.median_trans_err_m - 0.004).abs() < 1e-15, "odd count: the middle value");
+        assert!((r.median_trans_err_m.unwrap() - 0.004).abs() < 1e-15, "odd count: the middle value");
         assert_eq!(r.median_rot_err_deg, Some(7.0), "even count: the mean of the middle two");
         let empty = Acc::default().row("e".into(), None);
-        assert!(empty.median_trans_err_m.is_nan() && empty.median_rot_err_deg.is_none());
+        assert!(empty.median_trans_err_m.is_none() && empty.median_rot_err_deg.is_none());
+        // A row without detections (mean error NaN) survives JSON.
+        let json = serde_json::to_string(&empty).unwrap();
+        assert!(json.contains(r#""mean_err_m":null"#), "{json}");
+        assert!(serde_json::from_str::<Row>(&json).unwrap().mean_err_m.is_nan());
         assert_eq!((r.count, r.missed), (4, 1));
         assert!((r.add_01d - 0.5).abs() < 1e-12);
         assert!((r.lt_2cm - 0.5).abs() < 1e-12);

@@ -138,7 +138,11 @@ fn evaluates_every_visible_instance_of_lmo_dev() {
     ts.sort_by(f64::total_cmp);
     let n = ts.len();
     let median = if n % 2 == 1 { ts[n / 2] } else { 0.5 * (ts[n / 2 - 1] + ts[n / 2]) };
-    assert!((report.overall.median_trans_err_m - median).abs() < 1e-12, "the overall row's median translation error is its instances'");
+    assert!((report.overall.median_trans_err_m.unwrap() - median).abs() < 1e-12, "the overall row's median translation error is its instances'");
+    // The report survives a JSON round trip (medians included).
+    let back: maskedfusion::eval::Report = serde_json::from_str(&serde_json::to_string(&report).unwrap()).unwrap();
+    assert_eq!(back.overall.median_trans_err_m, report.overall.median_trans_err_m);
+    assert_eq!(back.overall.median_rot_err_deg, report.overall.median_rot_err_deg);
     assert!(report.overall.median_rot_err_deg.is_some_and(|d| d.is_finite()));
     assert_eq!(report.markdown().lines().filter(|l| l.starts_with("| ")).count(), 2 + report.objects.len());
 }

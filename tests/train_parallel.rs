@@ -74,8 +74,11 @@ fn all_grads<M: burn::module::Module>(module: &M, grads: &GradientsParams) -> Ve
 }
 
 /// The two gradient sets agree parameter by parameter, relative to each parameter's largest
-/// gradient, plus 1e-6 of the largest of all (a conv bias before BatchNorm has a gradient
-/// that is zero but for rounding), and enough of them are non-zero to mean something.
+/// gradient, plus 1e-5 of the largest of all, and enough of them are non-zero to mean something.
+/// The absolute part is f32 rounding: a weight's gradient sums thousands of terms, which the two
+/// sides add in other orders (and a conv bias before BatchNorm has a gradient that is zero but
+/// for rounding); on a loaded machine a PoseNet weight whose own gradients are 250× below the
+/// largest differed by 4.2e-6 of it. A lost or doubled share moves gradients by their own size.
 fn assert_same_grads(single: &[Vec<f32>], multi: &[Vec<f32>], what: &str) {
     assert_eq!(single.len(), multi.len());
     let global = single.iter().flatten().fold(0f32, |m, v| m.max(v.abs()));
@@ -88,7 +91,7 @@ fn assert_same_grads(single: &[Vec<f32>], multi: &[Vec<f32>], what: &str) {
         }
         compared += 1;
         let worst = a.iter().zip(b).fold(0f32, |m, (x, y)| m.max((x - y).abs()));
-        let tolerance = 2e-4 * scale + 1e-6 * global;
+        let tolerance = 2e-4 * scale + 1e-5 * global;
         assert!(worst <= tolerance, "{what}: parameter {i} differs by {worst} (largest gradient {scale}, of all {global})");
     }
     assert!(compared >= single.len() / 2, "{what}: only {compared} of {} parameters have gradients", single.len());
