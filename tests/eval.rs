@@ -141,8 +141,10 @@ fn evaluates_every_visible_instance_of_lmo_dev() {
     assert!((report.overall.median_trans_err_m.unwrap() - median).abs() < 1e-12, "the overall row's median translation error is its instances'");
     // The report survives a JSON round trip (medians included).
     let back: maskedfusion::eval::Report = serde_json::from_str(&serde_json::to_string(&report).unwrap()).unwrap();
-    assert_eq!(back.overall.median_trans_err_m, report.overall.median_trans_err_m);
-    assert_eq!(back.overall.median_rot_err_deg, report.overall.median_rot_err_deg);
+    // (serde_json's default float parsing may move the last bit.)
+    let close = |a: Option<f64>, b: Option<f64>| a.zip(b).is_some_and(|(a, b)| (a - b).abs() <= 1e-12 * b.abs());
+    assert!(close(back.overall.median_trans_err_m, report.overall.median_trans_err_m));
+    assert!(close(back.overall.median_rot_err_deg, report.overall.median_rot_err_deg));
     assert!(report.overall.median_rot_err_deg.is_some_and(|d| d.is_finite()));
     assert_eq!(report.markdown().lines().filter(|l| l.starts_with("| ")).count(), 2 + report.objects.len());
 }
