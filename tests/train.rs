@@ -34,6 +34,17 @@ fn init_bundle(path: &std::path::Path) -> Vec<u8> {
     bytes
 }
 
+/// A fresh scratch folder `NAME-PID` in the temp dir, holding `init.mfb` (the CLI's untrained
+/// lite bundle, refiner included): (folder, bundle path).
+fn scratch_with_init_bundle(name: &str) -> (std::path::PathBuf, std::path::PathBuf) {
+    let dir = std::env::temp_dir().join(format!("{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let init = dir.join("init.mfb");
+    std::fs::write(&init, common::init_bundle()).unwrap();
+    (dir, init)
+}
+
 #[test]
 fn loss_falls_when_overfitting_one_crop() {
     let dir = std::env::temp_dir().join(format!("mf-train-overfit-{}", std::process::id()));
@@ -155,11 +166,7 @@ fn a_run_checkpoints_and_resumes() {
 fn segnet_run_follows_its_learning_rate_schedule() {
     use maskedfusion::train::LrSchedule;
     use maskedfusion::train::seg::{SegTrainConfig, train_segnet};
-    let dir = std::env::temp_dir().join(format!("mf-train-seg-lr-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let init = dir.join("init.mfb");
-    std::fs::write(&init, common::init_bundle()).unwrap();
+    let (dir, init) = scratch_with_init_bundle("mf-train-seg-lr");
     let schedule = LrSchedule::Cosine { min_lr: 1e-5, warmup: 0.0 };
     let config = SegTrainConfig {
         data: vec![shared().join("data/lmo-dev")],
@@ -280,11 +287,7 @@ fn refiner_run_can_start_at_the_identity_correction() {
     use maskedfusion::bundle::REFINER;
     use maskedfusion::nn::PoseRefineNet;
     use maskedfusion::train::refine::{RefineTrainConfig, train_refiner};
-    let dir = std::env::temp_dir().join(format!("mf-train-refine-identity-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let init = dir.join("init.mfb");
-    std::fs::write(&init, common::init_bundle()).unwrap();
+    let (dir, init) = scratch_with_init_bundle("mf-train-refine-identity");
     let config = RefineTrainConfig {
         data: vec![shared().join("data/lmo-dev")],
         objects: shared().join("objects/lm"),
