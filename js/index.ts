@@ -46,6 +46,7 @@ export type {
   PinholeIntrinsics,
   PixelBox,
   PoseResult,
+  PoseVote,
   ProjectionIntrinsics,
   RgbInput,
   RgbPixels,

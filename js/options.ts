@@ -4,7 +4,7 @@
  */
 
 import { fail } from './errors.js';
-import type { EstimateOptions, MasksInput } from './types.js';
+import type { EstimateOptions, MasksInput, PoseVote } from './types.js';
 
 /** The options the wasm module reads; absent fields take the Rust defaults. */
 export interface WasmOptions {
@@ -13,9 +13,11 @@ export interface WasmOptions {
   minPixels?: number;
   seed?: number;
   icpIterations?: number;
+  poseVote?: PoseVote;
 }
 
-const KNOWN_KEYS: ReadonlySet<string> = new Set(['refineIterations', 'classes', 'masks', 'minPixels', 'seed', 'icpIterations']);
+const KNOWN_KEYS: ReadonlySet<string> = new Set(['refineIterations', 'classes', 'masks', 'minPixels', 'seed', 'icpIterations', 'poseVote']);
+const POSE_VOTES: ReadonlySet<string> = new Set<PoseVote>(['most-confident', 'mean']);
 const MAX_REFINE_ITERATIONS = 32;
 const MAX_ICP_ITERATIONS = 100;
 
@@ -31,7 +33,7 @@ export function readOptions(options: EstimateOptions | undefined): { wasm: WasmO
     if (!KNOWN_KEYS.has(key)) fail('INVALID_ARGUMENT', `unknown option '${key}' (known: ${[...KNOWN_KEYS].join(', ')})`);
   }
   const wasm: WasmOptions = {};
-  const { refineIterations, classes, minPixels, seed, icpIterations } = options;
+  const { refineIterations, classes, minPixels, seed, icpIterations, poseVote } = options;
   if (refineIterations !== undefined) {
     if (!isCount(refineIterations) || refineIterations > MAX_REFINE_ITERATIONS) {
       fail('INVALID_ARGUMENT', `refineIterations must be an integer in 0..=${MAX_REFINE_ITERATIONS} (got ${String(refineIterations)})`);
@@ -57,6 +59,12 @@ export function readOptions(options: EstimateOptions | undefined): { wasm: WasmO
       fail('INVALID_ARGUMENT', `icpIterations must be an integer in 0..=${MAX_ICP_ITERATIONS} (got ${String(icpIterations)})`);
     }
     wasm.icpIterations = icpIterations;
+  }
+  if (poseVote !== undefined) {
+    if (typeof poseVote !== 'string' || !POSE_VOTES.has(poseVote)) {
+      fail('INVALID_ARGUMENT', `poseVote must be one of ${[...POSE_VOTES].map((v) => `'${v}'`).join(', ')} (got ${JSON.stringify(poseVote) ?? String(poseVote)})`);
+    }
+    wasm.poseVote = poseVote;
   }
   return { wasm, masks: options.masks };
 }

@@ -203,6 +203,9 @@ export interface LabelImageInput {
 /** Caller-supplied segmentation: per-object masks, or one label image. */
 export type MasksInput = ObjectMaskInput[] | LabelImageInput;
 
+/** See {@link EstimateOptions.poseVote}. */
+export type PoseVote = 'most-confident' | 'mean';
+
 /** Options of {@link MaskedFusion.estimatePoses}. Unknown keys are rejected (`INVALID_ARGUMENT`). */
 export interface EstimateOptions {
   /** Refiner iterations, 0..=32 (0 = off). Default 2. */
@@ -224,7 +227,14 @@ export interface EstimateOptions {
    * better; it corrects small pose errors, not gross ones. Needs a model with object meshes (the
    * default has them), else `INVALID_ARGUMENT`. Default 0; 30 is a good value.
    */
-  icpIterations?: number;
+  icpIterations?: number;  /**
+   * How PoseNet's per-point predictions become one pose. `'most-confident'` (default) is the
+   * paper's rule: the pose predicted at the most confident point. `'mean'` (not part of
+   * MaskedFusion) averages every point's prediction weighted by its confidence: the translation
+   * as a weighted mean, the rotation as the weighted quaternion mean. With the default model it
+   * poses more objects right (see the model card). The refiner and ICP start from the result.
+   */
+  poseVote?: PoseVote;
 }
 
 /** One object class of the loaded model. */

@@ -67,6 +67,10 @@ enum Command {
         /// Depth-ICP iterations after the networks (0 = off, the paper's pipeline).
         #[arg(long, default_value_t = 0)]
         icp: usize,
+        /// How PoseNet's per-point predictions become one pose: `most-confident` (the paper's rule)
+        /// or `mean` (confidence-weighted mean over all points, not part of MaskedFusion).
+        #[arg(long, default_value = "most-confident", value_parser = parse_vote)]
+        vote: crate::pipeline::PoseVote,
     },
     /// Write a model bundle with freshly initialised (untrained) networks for the objects of a
     /// BOP models folder (`models_info.json`, optional `names.json`, `obj_NNNNNN.ply` in mm):
@@ -167,6 +171,10 @@ struct EvalArgs {
     /// Depth-ICP iterations after the networks (0 = off, the paper's pipeline).
     #[arg(long, default_value_t = 0)]
     icp: usize,
+    /// How PoseNet's per-point predictions become one pose: `most-confident` (the paper's rule)
+    /// or `mean` (confidence-weighted mean over all points, not part of MaskedFusion).
+    #[arg(long, default_value = "most-confident", value_parser = parse_vote)]
+    vote: crate::pipeline::PoseVote,
     #[arg(long)]
     max_frames: Option<usize>,
     #[arg(long)]
@@ -190,7 +198,12 @@ fn eval_command(a: &EvalArgs) -> Result<serde_json::Value> {
     let estimator = crate::pipeline::Estimator::from_bundle(&bundle, burn::prelude::Device::flex())?;
     let options = EvalOptions {
         masks,
-        estimate: crate::pipeline::EstimateOptions { refine_iterations: a.refine, icp_iterations: a.icp, ..Default::default() },
+        estimate: crate::pipeline::EstimateOptions {
+            refine_iterations: a.refine,
+            icp_iterations: a.icp,
+            pose_vote: a.vote,
+            ..Default::default()
+        },
         max_frames: a.max_frames,
         ..Default::default()
     };
@@ -575,7 +588,7 @@ fn run() -> Result<()> {
             let b = crate::bundle::Bundle::from_bytes(&bytes)?;
             json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "segnet_stages": b.header.config.segnet.stages })
         }
-        Command::Sample { icp } => sample_command(icp)?,
+        Command::Sample { icp, vote } => sample_command(icp, vote)?,
     };
     // A closed pipe (`| head`) is not an error worth a panic.
     let _ = std::io::Write::write_all(&mut std::io::stdout(), format!("{}\n", serde_json::to_string_pretty(&out).unwrap_or_default()).as_bytes());
@@ -586,7 +599,7 @@ fn run() -> Result<()> {
 /// (`samples/index.json`), each pose scored against the sample's ground truth (ADD, ADD-S for
 /// symmetric objects, pass = below 10 % of the diameter); without one, `preprocess` on
 /// `samples/lmo-000003` with its ground truth.
-fn sample_command(icp: usize) -> Result<serde_json::Value> {
+fn sample_command(icp: usize, vote: crate::pipeline::PoseVote) -> Result<serde_json::Value> {
     use crate::pipeline::{EstimateOptions, Estimator, ObjectMask, ProvidedMasks};
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples");
     let Some(model) = default_model() else {
@@ -617,7 +630,7 @@ fn sample_command(icp: usize) -> Result<serde_json::Value> {
     for entry in index.as_array().into_iter().flatten() {
         let dir = root.join(entry["dir"].as_str().unwrap_or_default());
         let frame = load_frame(&dir.join("rgb.png"), &dir.join("depth.png"), &dir.join("camera.json"), None)?;
-        let options = EstimateOptions { icp_iterations: icp, ..Default::default() };
+        let options = EstimateOptions { icp_iterations: icp, pose_vote: vote, ..Default::default() };
         let result = if entry["masks"].as_bool() == Some(true) {
             let (w, h) = (frame.width() as usize, frame.height() as usize);
             let labels = load_labels(&dir.join("label.png"), w, h)?;
@@ -916,9 +929,19 @@ struct EstimateArgs {
     /// Depth-ICP iterations after the networks (0 = off, the paper's pipeline).
     #[arg(long, default_value_t = 0)]
     icp: usize,
+    /// How PoseNet's per-point predictions become one pose: `most-confident` (the paper's rule)
+    /// or `mean` (confidence-weighted mean over all points, not part of MaskedFusion).
+    #[arg(long, default_value = "most-confident", value_parser = parse_vote)]
+    vote: crate::pipeline::PoseVote,
     /// Write the RGB with the posed models' outlines drawn over it.
     #[arg(long)]
     overlay: Option<PathBuf>,
+}
+
+/// `--vote`'s value, spelled as in the SDK's `poseVote`.
+fn parse_vote(text: &str) -> std::result::Result<crate::pipeline::PoseVote, String> {
+    serde_json::from_value(serde_json::Value::String(text.into()))
+        .map_err(|_| format!("`{text}` is not a pose vote (known: most-confident, mean)"))
 }
 
 /// The embedded default model, when this build has one (`models/default.mfb`).
@@ -944,7 +967,7 @@ fn estimate_command(a: &EstimateArgs) -> Result<serde_json::Value> {
     let bundle = crate::bundle::Bundle::from_bytes(&bytes)?;
     let frame = load_frame(&a.rgb, &a.depth, &a.intrinsics, a.depth_scale)?;
     let estimator = Estimator::from_bundle(&bundle, burn::prelude::Device::flex())?;
-    let options = EstimateOptions { refine_iterations: a.refine, icp_iterations: a.icp, ..Default::default() };
+    let options = EstimateOptions { refine_iterations: a.refine, icp_iterations: a.icp, pose_vote: a.vote, ..Default::default() };
     let result = match &a.masks {
         Some(p) => {
             let (w, h) = (frame.width() as usize, frame.height() as usize);

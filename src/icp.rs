@@ -252,63 +252,13 @@ pub fn fit_rigid(pairs: &[(V3, V3)]) -> Option<Pose> {
         [szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy],
         [sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz],
     ];
-    let q = top_eigenvector(nmat)?;
+    let q = crate::pose::top_eigenvector(nmat)?;
     let rotation = quaternion_matrix(q);
     let rc = crate::pose::Pose { rotation, translation: [0.0; 3] }.transform_point(cm);
     let translation = [co[0] - rc[0], co[1] - rc[1], co[2] - rc[2]];
     Some(Pose { rotation, translation })
 }
 
-/// Unit eigenvector of the largest eigenvalue of a symmetric 4×4 matrix (cyclic Jacobi).
-fn top_eigenvector(mut a: [[f64; 4]; 4]) -> Option<[f64; 4]> {
-    if a.iter().flatten().any(|v| !v.is_finite()) {
-        return None;
-    }
-    let mut v = [[0.0; 4]; 4];
-    for (i, row) in v.iter_mut().enumerate() {
-        row[i] = 1.0;
-    }
-    for _sweep in 0..50 {
-        let off: f64 = (0..4).flat_map(|i| (0..4).filter(move |&j| j != i).map(move |j| (i, j))).map(|(i, j)| a[i][j] * a[i][j]).sum();
-        if off < 1e-30 {
-            break;
-        }
-        for p in 0..4 {
-            for q in p + 1..4 {
-                if a[p][q].abs() < 1e-300 {
-                    continue;
-                }
-                let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
-                // signum(0) is 1: a zero angle still rotates by 45°, which zeroes a[p][q].
-                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-                let c = 1.0 / (t * t + 1.0).sqrt();
-                let s = t * c;
-                for row in a.iter_mut() {
-                    let (akp, akq) = (row[p], row[q]);
-                    row[p] = c * akp - s * akq;
-                    row[q] = s * akp + c * akq;
-                }
-                let (rp, rq) = (a[p], a[q]);
-                for k in 0..4 {
-                    a[p][k] = c * rp[k] - s * rq[k];
-                    a[q][k] = s * rp[k] + c * rq[k];
-                }
-                for row in v.iter_mut() {
-                    let (vp, vq) = (row[p], row[q]);
-                    row[p] = c * vp - s * vq;
-                    row[q] = s * vp + c * vq;
-                }
-            }
-        }
-    }
-    let best = (0..4).max_by(|&i, &j| a[i][i].total_cmp(&a[j][j]))?;
-    let q = [v[0][best], v[1][best], v[2][best], v[3][best]];
-    let norm = q.iter().map(|x| x * x).sum::<f64>().sqrt();
-    (norm > 0.0 && norm.is_finite()).then(|| {
-        let s = if q[0] < 0.0 { -1.0 } else { 1.0 } / norm;
-        q.map(|x| x * s)
-    })
-}
 
 #[cfg(test)]
 mod tests {

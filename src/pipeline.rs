@@ -18,7 +18,8 @@ use crate::clock::now_ms;
 use crate::error::{Error, Result};
 use crate::frame::RgbdFrame;
 use crate::icp::{self, IcpOptions, KdTree};
-use crate::nn::estimate::{EstimateInput, Refinement, estimate_async, image_tensor};
+use crate::nn::estimate::{EstimateInput, Refinement, estimate_async_with, image_tensor};
+pub use crate::nn::estimate::PoseVote;
 use crate::nn::posenet::CNN_STRIDE;
 use crate::nn::reference::{mask_planes, normalize_rgb};
 use crate::nn::config::PoseNetConfig;
@@ -71,11 +72,14 @@ pub struct EstimateOptions {
     /// object's model points fitted to the observed points of its mask ([`crate::icp`]). Needs
     /// the bundle's object meshes.
     pub icp_iterations: usize,
+    /// How PoseNet's per-point predictions become one pose ([`PoseVote`]): `most-confident` (the
+    /// paper's rule, default) or `mean` (confidence-weighted mean over all points).
+    pub pose_vote: PoseVote,
 }
 
 impl Default for EstimateOptions {
     fn default() -> Self {
-        Self { refine_iterations: 2, classes: None, min_pixels: 100, seed: 0, icp_iterations: 0 }
+        Self { refine_iterations: 2, classes: None, min_pixels: 100, seed: 0, icp_iterations: 0, pose_vote: PoseVote::MostConfident }
     }
 }
 
@@ -333,7 +337,7 @@ impl Estimator {
             (Some(refiner), k) if k > 0 => Some(Refinement { refiner, iterations: k }),
             _ => None,
         };
-        let est = estimate_async(&self.posenet, refinement, &input).await?;
+        let est = estimate_async_with(&self.posenet, refinement, &input, options.pose_vote).await?;
         let q = est.pose();
         let mut pose = Pose { rotation: quaternion_matrix(q.q), translation: q.t };
         let t2 = now_ms();

@@ -13,6 +13,85 @@ use serde::{Deserialize, Serialize};
 /// Quaternions with squared norm below this are treated as zero (the reference's `4·ε`).
 const QUATERNION_EPS: f64 = f64::EPSILON * 4.0;
 
+/// Unit eigenvector of the largest eigenvalue of a symmetric 4×4 matrix (cyclic Jacobi), sign
+/// chosen so that its first component is ≥ 0; `None` for a non-finite matrix.
+pub(crate) fn top_eigenvector(mut a: [[f64; 4]; 4]) -> Option<[f64; 4]> {
+    if a.iter().flatten().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let mut v = [[0.0; 4]; 4];
+    for (i, row) in v.iter_mut().enumerate() {
+        row[i] = 1.0;
+    }
+    for _sweep in 0..50 {
+        let off: f64 = (0..4).flat_map(|i| (0..4).filter(move |&j| j != i).map(move |j| (i, j))).map(|(i, j)| a[i][j] * a[i][j]).sum();
+        if off < 1e-30 {
+            break;
+        }
+        for p in 0..4 {
+            for q in p + 1..4 {
+                if a[p][q].abs() < 1e-300 {
+                    continue;
+                }
+                let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
+                // signum(0) is 1: a zero angle still rotates by 45°, which zeroes a[p][q].
+                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+                let c = 1.0 / (t * t + 1.0).sqrt();
+                let s = t * c;
+                for row in a.iter_mut() {
+                    let (akp, akq) = (row[p], row[q]);
+                    row[p] = c * akp - s * akq;
+                    row[q] = s * akp + c * akq;
+                }
+                let (rp, rq) = (a[p], a[q]);
+                for k in 0..4 {
+                    a[p][k] = c * rp[k] - s * rq[k];
+                    a[q][k] = s * rp[k] + c * rq[k];
+                }
+                for row in v.iter_mut() {
+                    let (vp, vq) = (row[p], row[q]);
+                    row[p] = c * vp - s * vq;
+                    row[q] = s * vp + c * vq;
+                }
+            }
+        }
+    }
+    let best = (0..4).max_by(|&i, &j| a[i][i].total_cmp(&a[j][j]))?;
+    let q = [v[0][best], v[1][best], v[2][best], v[3][best]];
+    let norm = q.iter().map(|x| x * x).sum::<f64>().sqrt();
+    (norm > 0.0 && norm.is_finite()).then(|| {
+        let s = if q[0] < 0.0 { -1.0 } else { 1.0 } / norm;
+        q.map(|x| x * s)
+    })
+}
+
+/// The weighted mean rotation of quaternions (w, x, y, z) (Markley et al. 2007, "Averaging
+/// Quaternions"): the unit eigenvector of `Σ wᵢ q̂ᵢ q̂ᵢᵀ` (q̂ᵢ = qᵢ/‖qᵢ‖) with the largest
+/// eigenvalue, the rotation that minimises `Σ wᵢ ‖R(q) − R(qᵢ)‖²_F`. A quaternion and its negative
+/// count alike; the result has `w ≥ 0`. `None` when the lengths differ, a weight is negative or
+/// not finite, the weights sum to zero, or a quaternion is zero or not finite.
+pub fn quaternion_mean(quaternions: &[[f64; 4]], weights: &[f64]) -> Option<[f64; 4]> {
+    if quaternions.len() != weights.len() || weights.iter().any(|w| !w.is_finite() || *w < 0.0) {
+        return None;
+    }
+    if !(weights.iter().sum::<f64>() > 0.0) {
+        return None;
+    }
+    let mut m = [[0.0f64; 4]; 4];
+    for (q, &w) in quaternions.iter().zip(weights) {
+        let n2 = q.iter().map(|v| v * v).sum::<f64>();
+        if !(n2 >= QUATERNION_EPS) || !n2.is_finite() {
+            return None;
+        }
+        for i in 0..4 {
+            for j in 0..4 {
+                m[i][j] += w * q[i] * q[j] / n2;
+            }
+        }
+    }
+    top_eigenvector(m)
+}
+
 /// Row-major 3×3 rotation matrix of a quaternion (w, x, y, z); need not be normalised.
 /// A (near-)zero quaternion gives the identity, as in the reference.
 pub fn quaternion_matrix(q: [f64; 4]) -> [[f64; 3]; 3] {
@@ -177,6 +256,89 @@ mod tests {
 
     fn close(a: &[f64], b: &[f64], tol: f64) -> bool {
         a.iter().zip(b).all(|(x, y)| (x - y).abs() <= tol)
+    }
+
+    /// Unit quaternion of `angle` (rad) about the unit `axis`.
+    fn axis_angle(axis: [f64; 3], angle: f64) -> [f64; 4] {
+        let (s, c) = (angle / 2.0).sin_cos();
+        [c, axis[0] * s, axis[1] * s, axis[2] * s]
+    }
+
+    fn q_mul(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
+        [
+            a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+            a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+            a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+            a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+        ]
+    }
+
+    fn frobenius2(a: [[f64; 3]; 3], b: [[f64; 3]; 3]) -> f64 {
+        (0..3).flat_map(|i| (0..3).map(move |j| (i, j))).map(|(i, j)| (a[i][j] - b[i][j]).powi(2)).sum()
+    }
+
+    #[test]
+    fn quaternion_mean_of_symmetric_spreads_is_their_centre_whatever_the_signs() {
+        let centre = axis_angle([0.0, 0.6, 0.8], 2.5);
+        let axes = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        // ±20° about three axes around `centre`, each pair equally weighted; half given as −q and
+        // scaled (the mean normalises and is sign-free).
+        let mut qs = Vec::new();
+        let mut ws = Vec::new();
+        for (k, axis) in axes.iter().enumerate() {
+            for (j, angle) in [0.35f64, -0.35].iter().enumerate() {
+                let q = q_mul(centre, axis_angle(*axis, *angle));
+                let sign = if (k + j) % 2 == 0 { 1.0 } else { -3.0 };
+                qs.push(q.map(|v| v * sign));
+                ws.push(1.0 + k as f64);
+            }
+        }
+        let mean = quaternion_mean(&qs, &ws).unwrap();
+        assert!(close(&mean, &centre, 1e-12), "{mean:?} vs {centre:?}");
+        assert!(mean[0] >= 0.0);
+    }
+
+    #[test]
+    fn quaternion_mean_minimises_the_weighted_chordal_distance() {
+        // Two rotations about one axis, 0 and 100°, weights 3 : 1. The mean lies on that axis; a
+        // brute-force search of Σ wᵢ ‖R(φ) − Rᵢ‖²_F over φ is the independent truth.
+        let axis = [0.0, 0.0, 1.0];
+        let (a, b) = (axis_angle(axis, 0.0), axis_angle(axis, 100f64.to_radians()));
+        let (wa, wb) = (3.0, 1.0);
+        let mean = quaternion_mean(&[a, b], &[wa, wb]).unwrap();
+        let cost = |q: [f64; 4]| {
+            let r = quaternion_matrix(q);
+            wa * frobenius2(r, quaternion_matrix(a)) + wb * frobenius2(r, quaternion_matrix(b))
+        };
+        let (best_phi, _) = (0..=100_000)
+            .map(|i| 100f64.to_radians() * i as f64 / 100_000.0)
+            .map(|phi| (phi, cost(axis_angle(axis, phi))))
+            .min_by(|x, y| x.1.total_cmp(&y.1))
+            .unwrap();
+        let got = 2.0 * mean[3].atan2(mean[0]);
+        assert!((got - best_phi).abs() < 1e-4, "mean at {got} rad, brute force {best_phi} rad");
+        // Closer to the heavier one than the midpoint, and no other rotation does better.
+        assert!(got < 50f64.to_radians());
+        for probe in [axis_angle([1.0, 0.0, 0.0], 0.1), axis_angle(axis, got + 0.01), axis_angle(axis, got - 0.01)] {
+            assert!(cost(q_mul(probe, [1.0, 0.0, 0.0, 0.0])) > cost(mean));
+        }
+        // One quaternion is its own mean (up to sign).
+        let q = axis_angle([0.0, 1.0, 0.0], 3.0);
+        assert!(close(&quaternion_mean(&[q.map(|v| -v)], &[0.2]).unwrap(), &q, 1e-12));
+    }
+
+    #[test]
+    fn quaternion_mean_rejects_what_has_no_mean() {
+        let q = [1.0, 0.0, 0.0, 0.0];
+        assert_eq!(quaternion_mean(&[], &[]), None);
+        assert_eq!(quaternion_mean(&[q], &[]), None);
+        assert_eq!(quaternion_mean(&[q, q], &[0.0, 0.0]), None);
+        assert_eq!(quaternion_mean(&[q, q], &[1.0, -0.5]), None);
+        assert_eq!(quaternion_mean(&[q], &[f64::NAN]), None);
+        assert_eq!(quaternion_mean(&[q, [0.0; 4]], &[1.0, 1.0]), None);
+        assert_eq!(quaternion_mean(&[q, [f64::INFINITY, 0.0, 0.0, 0.0]], &[1.0, 1.0]), None);
+        // A zero weight simply does not count.
+        assert!(close(&quaternion_mean(&[q, [0.0, 1.0, 0.0, 0.0]], &[1.0, 0.0]).unwrap(), &q, 1e-12));
     }
 
     #[test]

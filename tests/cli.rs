@@ -165,22 +165,38 @@ fn compose_bundle_takes_sections_from_runs_and_checks_they_fit() {
 
 #[test]
 fn sample_is_the_main_job() {
-    let out = bin().arg("sample").output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let run = |args: &[&str]| -> serde_json::Value {
+        let out = bin().arg("sample").args(args).output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let v = run(&[]);
     if root().join("models/default.mfb").is_file() {
         // The shipped model on the bundled samples: every sample that samples/index.json marks
-        // `verified` must have all its objects found and posed within 10 % of their diameter.
+        // `verified` must have all its objects found and posed within 10 % of their diameter,
+        // with the paper's pose rule and with the confidence-weighted vote.
         let index: Vec<serde_json::Value> = serde_json::from_str(&std::fs::read_to_string(root().join("samples/index.json")).unwrap()).unwrap();
         let verified: Vec<&serde_json::Value> = index.iter().filter(|e| e["verified"] == true).map(|e| &e["dir"]).collect();
         assert!(!verified.is_empty(), "samples/index.json marks no sample verified");
-        let samples = v["samples"].as_array().expect("per-sample results");
-        assert_eq!(samples.len(), index.len());
-        for s in samples.iter().filter(|s| verified.contains(&&s["sample"])) {
-            for o in s["objects"].as_array().unwrap() {
-                assert_eq!(o["pass"], true, "sample {}: {o}", s["sample"]);
+        let mean = run(&["--vote", "mean"]);
+        for (rule, v) in [("most-confident", &v), ("mean", &mean)] {
+            let samples = v["samples"].as_array().expect("per-sample results");
+            assert_eq!(samples.len(), index.len());
+            for s in samples.iter().filter(|s| verified.contains(&&s["sample"])) {
+                for o in s["objects"].as_array().unwrap() {
+                    assert_eq!(o["pass"], true, "{rule}: sample {}: {o}", s["sample"]);
+                }
             }
         }
+        // The vote reaches the estimator: other translations, the same objects.
+        let translations = |v: &serde_json::Value| -> Vec<serde_json::Value> {
+            v["samples"].as_array().unwrap().iter().flat_map(|s| s["objects"].as_array().unwrap().iter().map(|o| o["translation_m"].clone())).collect()
+        };
+        let (a, b) = (translations(&v), translations(&mean));
+        assert_eq!(a.len(), b.len());
+        assert!(a.iter().zip(&b).all(|(x, y)| x != y), "--vote mean left a pose unchanged");
+        let bad = bin().args(["sample", "--vote", "median"]).output().unwrap();
+        assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("most-confident, mean"));
     } else {
         // No default model in this build: pre-processing of the LM-O sample against its ground truth.
         assert!(v["note"].as_str().unwrap().contains("no default model"));

@@ -219,6 +219,20 @@ fn bad_masks_and_options_are_typed_errors() {
     assert_eq!(Bundle::from_bytes(b"{\"not\": \"a bundle\"}").unwrap_err().code(), "INVALID_WEIGHTS");
 }
 
+/// `poseVote` as the SDK spells it (the wasm side parses the options JSON with serde): the
+/// paper's rule by default, `mean` on request, anything else refused.
+#[test]
+fn pose_vote_options_parse_as_the_sdk_spells_them() {
+    use maskedfusion::pipeline::PoseVote;
+    let default = serde_json::to_value(EstimateOptions::default()).unwrap();
+    assert_eq!(default["poseVote"], "most-confident");
+    let mean: EstimateOptions = serde_json::from_str(r#"{"poseVote": "mean", "icpIterations": 30}"#).unwrap();
+    assert_eq!((mean.pose_vote, mean.icp_iterations), (PoseVote::Mean, 30));
+    for bad in [r#"{"poseVote": "median"}"#, r#"{"poseVote": "Mean"}"#, r#"{"poseVote": 1}"#] {
+        assert!(serde_json::from_str::<EstimateOptions>(bad).is_err(), "{bad}");
+    }
+}
+
 /// Depth ICP after the networks: a typed error without model points; on the real LM-O sample
 /// frame (annotated masks) the shipped model's poses move closer to the ground truth, scored with
 /// the sample's own model points (not the bundle's meshes that ICP fits).

@@ -4,7 +4,8 @@
 //! Numerics follow the reference exactly, including its mix of precisions:
 //! * PoseNet stage (f32): each point's quaternion is divided by its norm; the point with the
 //!   highest confidence wins (the **first** one on ties, as `torch.max`); `t = point + offset`
-//!   at that point, in f32. The quaternion's sign is **not** canonicalised here.
+//!   at that point, in f32. The quaternion's sign is **not** canonicalised here. (With
+//!   [`PoseVote::Mean`], not the reference's rule, every point votes instead.)
 //! * each refiner iteration: `T = t` cast to f32, `R = quaternion_matrix(q)` (f64) cast to f32,
 //!   `new_points = (points − T) · R` (f32, rows); the refiner's quaternion is divided by its norm;
 //!   `M = [R|t] · [R₂|t₂]` in f64 (with the uncast `t`); `q = quaternion_from_matrix(M)` (trace
@@ -27,6 +28,21 @@ pub struct QuatPose {
     pub t: [f64; 3],
 }
 
+/// How PoseNet's per-point predictions become the pose of the PoseNet stage.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PoseVote {
+    /// The paper's rule (and the reference's): the most confident point's rotation and
+    /// translation.
+    #[default]
+    MostConfident,
+    /// Every point votes with its confidence as weight: the translation is the weighted mean of
+    /// the points' `point + offset`, the rotation the weighted quaternion mean
+    /// ([`crate::pose::quaternion_mean`]). Not part of MaskedFusion: it averages out the per-point
+    /// scatter of the predictions (with the default model, mostly of the translation).
+    Mean,
+}
+
 /// One refiner iteration: its input, its (normalised) output and the composed pose.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RefineStep {
@@ -47,7 +63,8 @@ pub struct Estimate {
     pub which_max: usize,
     /// Its confidence.
     pub confidence: f32,
-    /// Pose after the PoseNet stage (quaternion sign as predicted).
+    /// Pose after the PoseNet stage, by the [`PoseVote`] (the most confident point's: quaternion
+    /// sign as predicted; the vote's: `w ≥ 0`).
     pub posenet_pose: QuatPose,
     /// One entry per refiner iteration.
     pub iterations: Vec<RefineStep>,
@@ -202,6 +219,49 @@ fn select_best(
     Ok((best, conf, QuatPose { q: q.map(f64::from), t: t.map(f64::from) }))
 }
 
+/// [`PoseVote::Mean`]: the confidence-weighted mean pose over all points (f64). Negative
+/// confidences count as zero; if none is positive, every point weighs the same.
+fn vote_mean(rotation: &[f32], translation: &[f32], confidence: &[f32], points: &[f32]) -> Result<QuatPose> {
+    let n = confidence.len();
+    if rotation.len() != 4 * n || translation.len() != 3 * n || points.len() != 3 * n {
+        return Err(Error::Backend("PoseNet outputs disagree in length with the points".into()));
+    }
+    let mut weights: Vec<f64> = confidence.iter().map(|&c| f64::from(c).max(0.0)).collect();
+    let total: f64 = weights.iter().sum();
+    if !(total > 0.0) || !total.is_finite() {
+        weights.fill(1.0);
+    }
+    let total: f64 = weights.iter().sum();
+    let quaternions: Vec<[f64; 4]> = rotation.chunks_exact(4).map(|r| [0, 1, 2, 3].map(|j| f64::from(r[j]))).collect();
+    let q = crate::pose::quaternion_mean(&quaternions, &weights)
+        .ok_or_else(|| Error::Backend("PoseNet produced a degenerate or non-finite rotation".into()))?;
+    let mut t = [0.0f64; 3];
+    for ((p, o), w) in points.chunks_exact(3).zip(translation.chunks_exact(3)).zip(&weights) {
+        for j in 0..3 {
+            t[j] += w * (f64::from(p[j]) + f64::from(o[j])) / total;
+        }
+    }
+    if t.iter().any(|v| !v.is_finite()) {
+        return Err(Error::Backend("PoseNet produced a non-finite translation".into()));
+    }
+    Ok(QuatPose { q, t })
+}
+
+/// The PoseNet stage's result by `vote`: the most confident point (index, confidence) and the pose.
+fn stage_pose(
+    vote: PoseVote,
+    rotation: &[f32],
+    translation: &[f32],
+    confidence: &[f32],
+    input: &EstimateInput<'_>,
+) -> Result<(usize, f32, QuatPose)> {
+    let (best, conf, pose) = select_best(rotation, translation, confidence, input.points, input.choose)?;
+    match vote {
+        PoseVote::MostConfident => Ok((best, conf, pose)),
+        PoseVote::Mean => Ok((best, conf, vote_mean(rotation, translation, confidence, input.points)?)),
+    }
+}
+
 /// `(points − T) · R` with `T`, `R` the pose cast to f32 (the refiner's input).
 fn to_object_frame(points: &[f32], pose: &QuatPose) -> Vec<f32> {
     let r = quaternion_matrix(pose.q).map(|row| row.map(|v| v as f32));
@@ -261,8 +321,19 @@ fn points_tensor(values: &[f32], n: usize, device: &Device) -> Tensor<3> {
     Tensor::from_data(TensorData::new(values.to_vec(), [1, n, 3]), device)
 }
 
-/// Runs PoseNet and `refinement` on one crop (synchronous readback: CPU backends).
+/// Runs PoseNet and `refinement` on one crop (synchronous readback: CPU backends), the
+/// reference's way ([`PoseVote::MostConfident`]).
 pub fn estimate(posenet: &PoseNet, refinement: Option<Refinement<'_>>, input: &EstimateInput<'_>) -> Result<Estimate> {
+    estimate_with(posenet, refinement, input, PoseVote::MostConfident)
+}
+
+/// [`estimate`] with the PoseNet stage's pose chosen by `vote` (the refiner starts from it).
+pub fn estimate_with(
+    posenet: &PoseNet,
+    refinement: Option<Refinement<'_>>,
+    input: &EstimateInput<'_>,
+    vote: PoseVote,
+) -> Result<Estimate> {
     let start = crate::clock::now_ms();
     let prepared = prepare(posenet, input)?;
     let out = run_posenet(posenet, input, &prepared)?;
@@ -270,7 +341,7 @@ pub fn estimate(posenet: &PoseNet, refinement: Option<Refinement<'_>>, input: &E
     let rotation = read("PoseNet rotation", out.rotation)?;
     let translation = read("PoseNet translation", out.translation)?;
     let confidence = read("PoseNet confidence", out.confidence)?;
-    let (which_max, conf, mut pose) = select_best(&rotation, &translation, &confidence, input.points, input.choose)?;
+    let (which_max, conf, mut pose) = stage_pose(vote, &rotation, &translation, &confidence, input)?;
     let posenet_done = crate::clock::now_ms();
     let posenet_pose = pose;
     let mut iterations = Vec::new();
@@ -303,6 +374,16 @@ pub async fn estimate_async(
     refinement: Option<Refinement<'_>>,
     input: &EstimateInput<'_>,
 ) -> Result<Estimate> {
+    estimate_async_with(posenet, refinement, input, PoseVote::MostConfident).await
+}
+
+/// [`estimate_with`] with asynchronous readback.
+pub async fn estimate_async_with(
+    posenet: &PoseNet,
+    refinement: Option<Refinement<'_>>,
+    input: &EstimateInput<'_>,
+    vote: PoseVote,
+) -> Result<Estimate> {
     let start = crate::clock::now_ms();
     let prepared = prepare(posenet, input)?;
     let out = run_posenet(posenet, input, &prepared)?;
@@ -310,7 +391,7 @@ pub async fn estimate_async(
     let rotation = read_async("PoseNet rotation", out.rotation).await?;
     let translation = read_async("PoseNet translation", out.translation).await?;
     let confidence = read_async("PoseNet confidence", out.confidence).await?;
-    let (which_max, conf, mut pose) = select_best(&rotation, &translation, &confidence, input.points, input.choose)?;
+    let (which_max, conf, mut pose) = stage_pose(vote, &rotation, &translation, &confidence, input)?;
     let posenet_done = crate::clock::now_ms();
     let posenet_pose = pose;
     let mut iterations = Vec::new();
@@ -354,6 +435,69 @@ mod tests {
         assert_eq!(best, 0);
         assert_eq!(pose.q, [0.0, 1.0, 0.0, 0.0]);
         assert_eq!(pose.t, [1.0, 2.0, 3.0]);
+    }
+
+    #[test]
+    fn mean_vote_averages_every_point_by_confidence() {
+        // Three points whose predictions are t* ± 1 cm along x and t* + 3 cm along y, with
+        // rotations of +10°, −10° and +30° about z around the identity; confidences 0.4, 0.4, 0.2.
+        let t_star = [0.1f32, -0.05, 0.6];
+        let points = [0.1f32, 0.0, 0.62, 0.09, -0.05, 0.58, 0.12, -0.04, 0.61];
+        let targets = [[0.11f32, -0.05, 0.6], [0.09, -0.05, 0.6], [0.1, -0.02, 0.6]];
+        let mut translation = Vec::new();
+        for (p, t) in points.chunks_exact(3).zip(targets) {
+            translation.extend((0..3).map(|j| t[j] - p[j]));
+        }
+        let half = |deg: f32| (deg.to_radians() / 2.0).sin_cos();
+        let mut rotation = Vec::new();
+        for (deg, scale) in [(10.0f32, 1.0f32), (-10.0, -2.0), (30.0, 0.5)] {
+            // Unnormalised and one with a flipped sign: the vote is sign- and scale-free.
+            let (s, c) = half(deg);
+            rotation.extend([c, 0.0, 0.0, s].map(|v| v * scale));
+        }
+        let confidence = [0.4f32, 0.4, 0.2];
+        let pose = vote_mean(&rotation, &translation, &confidence, &points).unwrap();
+        let expect_t = [t_star[0], t_star[1] + 0.2 * 0.03, t_star[2]];
+        for j in 0..3 {
+            assert!((pose.t[j] - f64::from(expect_t[j])).abs() < 1e-6, "{:?}", pose.t);
+        }
+        // About z only, between 0 and the 30° outlier's pull (the ±10° pair cancels).
+        let angle = 2.0 * pose.q[3].atan2(pose.q[0]);
+        assert!(pose.q[1].abs() < 1e-9 && pose.q[2].abs() < 1e-9 && pose.q[0] > 0.0);
+        assert!(angle > 0.0 && angle < 10f64.to_radians(), "{angle}");
+        // The most confident rule picks point 0 and keeps its own pose.
+        let input = EstimateInput {
+            image: Tensor::zeros([1, 3, 1, 1], &Device::flex()),
+            mask: None,
+            points: &points,
+            choose: &[0, 1, 2],
+            obj: 0,
+        };
+        let (best, conf, first) = stage_pose(PoseVote::MostConfident, &rotation, &translation, &confidence, &input).unwrap();
+        assert_eq!((best, conf), (0, 0.4));
+        assert!((first.t[0] - 0.11).abs() < 1e-6);
+        let (best, _, mean) = stage_pose(PoseVote::Mean, &rotation, &translation, &confidence, &input).unwrap();
+        assert_eq!(best, 0);
+        assert_eq!(mean, pose);
+    }
+
+    #[test]
+    fn mean_vote_without_positive_confidence_weighs_points_alike() {
+        let points = [0.0f32, 0.0, 1.0, 0.0, 0.0, 2.0];
+        let translation = [0.0f32; 6];
+        let rotation = [1.0f32, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
+        for confidence in [[0.0f32, 0.0], [-1.0, -2.0]] {
+            let pose = vote_mean(&rotation, &translation, &confidence, &points).unwrap();
+            assert_eq!(pose.t, [0.0, 0.0, 1.5]);
+        }
+        // Negative confidences count as zero next to positive ones.
+        let pose = vote_mean(&rotation, &translation, &[-5.0, 1.0], &points).unwrap();
+        assert_eq!(pose.t, [0.0, 0.0, 2.0]);
+        // Bad outputs are errors, not NaN poses.
+        assert!(vote_mean(&[0.0; 8], &translation, &[1.0, 1.0], &points).is_err());
+        assert!(vote_mean(&rotation[..4], &translation, &[1.0, 1.0], &points).is_err());
+        let nan = [f32::NAN, 0.0, 0.0, 0.0, 0.0, 0.0];
+        assert!(vote_mean(&rotation, &nan, &[1.0, 1.0], &points).is_err());
     }
 
     #[test]

@@ -35,7 +35,10 @@ pub mod upconv;
 pub mod winograd;
 
 pub use config::{CnnConfig, MaskEncoder, NetConfig, PoseNetConfig, RefinerConfig, SegNetConfig};
-pub use estimate::{Estimate, EstimateInput, QuatPose, RefineStep, Refinement, estimate, estimate_async, image_tensor};
+pub use estimate::{
+    Estimate, EstimateInput, PoseVote, QuatPose, RefineStep, Refinement, estimate, estimate_async, estimate_async_with, estimate_with,
+    image_tensor,
+};
 pub use posenet::{PoseNet, PoseNetOutput};
 pub use refiner::{PoseRefineNet, RefinerOutput};
 pub use segnet::SegNet;

@@ -91,6 +91,21 @@ if (HAS_DEFAULT) {
     assert.ok(moved.length >= 1, 'ICP moved no pose');
     checkAgainstGroundTruth(t, `${SAMPLES[0].dir} (cpu, ICP)`, icp.objects, sample, bundle);
   });
+
+  test("default model with poseVote 'mean' on every verified sample: other poses, and every object still passes", async (t) => {
+    for (const s of SAMPLES) {
+      const sample = loadSample(s.dir);
+      const plain = await estimate(sample.frame, { backend: 'cpu' }, { poseVote: 'most-confident' });
+      const mean = await estimate(sample.frame, { backend: 'cpu' }, { poseVote: 'mean' });
+      assert.equal(mean.objects.length, plain.objects.length);
+      for (const o of mean.objects) {
+        const p = plain.objects.find((q) => q.classId === o.classId);
+        assert.ok(o.translation.some((v, k) => Math.abs(v - p.translation[k]) > 1e-6), `${s.dir} ${o.label}: the vote moved nothing`);
+        assert.equal(o.confidence, p.confidence, 'the confidence stays the most confident point\'s');
+      }
+      checkAgainstGroundTruth(t, `${s.dir} (cpu, poseVote mean)`, mean.objects, sample, bundle);
+    }
+  });
 } else {
   test("no default model in this build: 'default' rejects with NO_DEFAULT_MODEL everywhere; input errors come first", async () => {
     const r = await h.run(async () => {

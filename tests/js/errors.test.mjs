@@ -59,6 +59,7 @@ const CASES = String.raw`({
   optRefine33:     ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, refineIterations: 33 }]],
   optRefineFrac:   ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, refineIterations: 1.5 }]],
   optIcp101:       ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, icpIterations: 101 }]],
+  optPoseVoteBad:  ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, poseVote: 'median' }]],
   optMinPixels0:   ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, minPixels: 0 }]],
   optSeedNegative: ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, seed: -1 }]],
   optClassesBad:   ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, classes: 'ape' }]],

@@ -614,7 +614,8 @@ async function runEstimate() {
   const refine = Math.max(0, Math.min(32, Math.round(Number($('refine').value) || 0)));
   // ICP fits the display meshes: a model without them estimates without it.
   const icp = state.bundle?.meshes.size ? Math.max(0, Math.min(100, Math.round(Number($('icp').value) || 0))) : 0;
-  const options = { refineIterations: refine, icpIterations: icp };
+  const poseVote = $('vote').value === 'most-confident' ? 'most-confident' : 'mean';
+  const options = { refineIterations: refine, icpIterations: icp, poseVote };
   if (labels) options.masks = { labels: labels.data, width: labels.width, height: labels.height };
   $('stage-busy-text').textContent = `Estimating on ${est.backend === 'webgpu' ? 'WebGPU' : 'the CPU'}…`;
   const t0 = performance.now();
