@@ -80,6 +80,15 @@ fn bench(preset: &str, config: &NetConfig, backend: &str, device: &Device, runs:
         let refinement = Some(Refinement { refiner: &refiner, iterations: 4 });
         winograd::with_cache(&cache, || estimate(&posenet, refinement, &input()).unwrap());
     });
+    // The pose vote's own cost (`PoseVote::Mean`): the weighted quaternion mean of n predictions,
+    // timed over 1,000 calls (the translation's weighted sum is n·3 more additions).
+    let quats: Vec<[f64; 4]> = (0..n).map(|i| [1.0, 0.01 * (i % 7) as f64, -0.02 * (i % 5) as f64, 0.003 * i as f64]).collect();
+    let weights: Vec<f64> = (0..n).map(|i| 0.5 + 0.001 * i as f64).collect();
+    let (vote_ms, vote_min) = time(runs, || {
+        for _ in 0..1000 {
+            std::hint::black_box(maskedfusion::pose::quaternion_mean(std::hint::black_box(&quats), &weights));
+        }
+    });
     let segnet_json = match seg {
         Some([sh, sw]) => {
             let seg_in: Vec<f32> = (0..3 * sh * sw).map(|i| ((i * 13) % 255) as f32 - 100.0).collect();
@@ -92,7 +101,8 @@ fn bench(preset: &str, config: &NetConfig, backend: &str, device: &Device, runs:
         None => String::new(),
     };
     println!(
-        "{{\"preset\":\"{preset}\",\"backend\":\"{backend}\",\"posenet_{h}x{w}_ms\":{posenet_ms:.1},\"posenet_{h}x{w}_min_ms\":{posenet_min:.1},\"full_estimate_ms\":{full_ms:.1},\"full_estimate_min_ms\":{full_min:.1}{segnet_json}}}"
+        "{{\"preset\":\"{preset}\",\"backend\":\"{backend}\",\"posenet_{h}x{w}_ms\":{posenet_ms:.1},\"posenet_{h}x{w}_min_ms\":{posenet_min:.1},\"full_estimate_ms\":{full_ms:.1},\"full_estimate_min_ms\":{full_min:.1},\"vote_mean_{n}_us\":{:.2},\"vote_mean_{n}_min_us\":{:.2}{segnet_json}}}",
+        vote_ms, vote_min
     );
 }
 
