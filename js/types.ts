@@ -227,7 +227,8 @@ export interface EstimateOptions {
    * better; it corrects small pose errors, not gross ones. Needs a model with object meshes (the
    * default has them), else `INVALID_ARGUMENT`. Default 0; 30 is a good value.
    */
-  icpIterations?: number;  /**
+  icpIterations?: number;
+  /**
    * How PoseNet's per-point predictions become one pose. `'most-confident'` (default) is the
    * paper's rule: the pose predicted at the most confident point. `'mean'` (not part of
    * MaskedFusion) averages every point's prediction weighted by its confidence: the translation

@@ -258,19 +258,13 @@ mod tests {
         a.iter().zip(b).all(|(x, y)| (x - y).abs() <= tol)
     }
 
-    /// Unit quaternion of `angle` (rad) about the unit `axis`.
+    /// Unit quaternion (w, x, y, z) of `angle` (rad) about the unit `axis`, by glam.
     fn axis_angle(axis: [f64; 3], angle: f64) -> [f64; 4] {
-        let (s, c) = (angle / 2.0).sin_cos();
-        [c, axis[0] * s, axis[1] * s, axis[2] * s]
+        wxyz(glam::DQuat::from_axis_angle(DVec3::from(axis), angle))
     }
 
-    fn q_mul(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
-        [
-            a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
-            a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
-            a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
-            a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
-        ]
+    fn wxyz(q: glam::DQuat) -> [f64; 4] {
+        [q.w, q.x, q.y, q.z]
     }
 
     fn frobenius2(a: [[f64; 3]; 3], b: [[f64; 3]; 3]) -> f64 {
@@ -287,7 +281,7 @@ mod tests {
         let mut ws = Vec::new();
         for (k, axis) in axes.iter().enumerate() {
             for (j, angle) in [0.35f64, -0.35].iter().enumerate() {
-                let q = q_mul(centre, axis_angle(*axis, *angle));
+                let q = wxyz(glam::DQuat::from_xyzw(centre[1], centre[2], centre[3], centre[0]) * glam::DQuat::from_axis_angle(DVec3::from(*axis), *angle));
                 let sign = if (k + j) % 2 == 0 { 1.0 } else { -3.0 };
                 qs.push(q.map(|v| v * sign));
                 ws.push(1.0 + k as f64);
@@ -320,7 +314,7 @@ mod tests {
         // Closer to the heavier one than the midpoint, and no other rotation does better.
         assert!(got < 50f64.to_radians());
         for probe in [axis_angle([1.0, 0.0, 0.0], 0.1), axis_angle(axis, got + 0.01), axis_angle(axis, got - 0.01)] {
-            assert!(cost(q_mul(probe, [1.0, 0.0, 0.0, 0.0])) > cost(mean));
+            assert!(cost(probe) > cost(mean));
         }
         // One quaternion is its own mean (up to sign).
         let q = axis_angle([0.0, 1.0, 0.0], 3.0);

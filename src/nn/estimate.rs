@@ -227,11 +227,11 @@ fn vote_mean(rotation: &[f32], translation: &[f32], confidence: &[f32], points: 
         return Err(Error::Backend("PoseNet outputs disagree in length with the points".into()));
     }
     let mut weights: Vec<f64> = confidence.iter().map(|&c| f64::from(c).max(0.0)).collect();
-    let total: f64 = weights.iter().sum();
+    let mut total: f64 = weights.iter().sum();
     if !(total > 0.0) || !total.is_finite() {
         weights.fill(1.0);
+        total = n as f64;
     }
-    let total: f64 = weights.iter().sum();
     let quaternions: Vec<[f64; 4]> = rotation.chunks_exact(4).map(|r| [0, 1, 2, 3].map(|j| f64::from(r[j]))).collect();
     let q = crate::pose::quaternion_mean(&quaternions, &weights)
         .ok_or_else(|| Error::Backend("PoseNet produced a degenerate or non-finite rotation".into()))?;
