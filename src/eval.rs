@@ -451,7 +451,7 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
 }
 
 /// IoU of `predicted` (none = empty) with the union of `truth` (all of the frame's size).
-fn mask_iou(predicted: Option<&crate::preprocess::Mask>, truth: &[&crate::preprocess::Mask]) -> f64 {
+pub(crate) fn mask_iou(predicted: Option<&crate::preprocess::Mask>, truth: &[&crate::preprocess::Mask]) -> f64 {
     let Some(first) = truth.first() else { return 0.0 };
     let n = first.data().len();
     let (mut inter, mut union) = (0usize, 0usize);

@@ -289,6 +289,14 @@ impl Estimator {
         Ok(FrameResult { objects, segmentation_ms, total_ms: now_ms() - start })
     }
 
+    /// This estimator's SegNet masks of `frame` ([`Self::segmenter`]), run to completion on the
+    /// current thread (native CPU backends).
+    #[cfg(not(target_arch = "wasm32"))]
+    pub fn segment_blocking(&self, frame: &RgbdFrame) -> Result<Vec<ObjectMask>> {
+        let segmenter = self.segmenter()?;
+        futures_lite::future::block_on(Scoped::new(self.convs.clone(), segmenter.segment(frame)))
+    }
+
     /// [`Self::estimate_poses`] run to completion on the current thread (native CPU backends).
     #[cfg(not(target_arch = "wasm32"))]
     pub fn estimate_poses_blocking<S: Segmenter>(&self, frame: &RgbdFrame, segmenter: &S, options: &EstimateOptions) -> Result<FrameResult> {

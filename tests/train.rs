@@ -400,3 +400,79 @@ fn segnet_trains_with_batch_statistics_and_infers_with_running_ones() {
     let saved = loaded.encoder[0][0].bn.running_mean.value_sync().into_data().try_to_vec::<f32>().unwrap();
     assert_eq!(saved, after);
 }
+
+#[test]
+fn posenet_examples_can_take_the_bundles_own_segnet_masks() {
+    use maskedfusion::data::models::load_models;
+    use maskedfusion::data::render::{RenderConfig, render_dataset};
+    use maskedfusion::error::Error;
+    use maskedfusion::pipeline::Estimator;
+    use maskedfusion::preprocess::{Mask, postprocess};
+    use maskedfusion::train::pose::PoseData;
+    let dir = std::env::temp_dir().join(format!("mf-train-segmasks-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let objects = shared().join("objects/lm");
+    let models = load_models(&objects, None).unwrap();
+    let cfg = RenderConfig { scenes: 1, images_per_scene: 2, seed: 5, objects_per_image: (4, 4), ..RenderConfig::default() };
+    render_dataset(&models, &[], Some(&objects), None, &dir.join("data"), &cfg, false).unwrap();
+    let default = std::fs::read(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/default.mfb")).expect("models/default.mfb");
+    let bundle = Bundle::from_bytes(&default).unwrap();
+    let header = bundle.header.clone();
+    let data = [dir.join("data/train_synt")];
+    let open = || PoseData::open(&data, &objects, &header, 200, 0.1).unwrap();
+
+    // A bundle without SegNet, or a share outside [0, 1], is refused.
+    let no_segnet = Bundle::from_bytes(&init_bundle(&dir.join("posenet-only.mfb"))).unwrap();
+    assert!(matches!(open().with_segnet_masks(&no_segnet, 0.5, 0.3), Err(Error::InvalidArgument(_))));
+    assert!(matches!(open().with_segnet_masks(&bundle, 1.5, 0.3), Err(Error::InvalidArgument(_))));
+    assert!(matches!(open().with_segnet_masks(&bundle, 0.5, f32::NAN), Err(Error::InvalidArgument(_))));
+
+    // The truth to compare with: SegNet's cleaned masks of each frame, as the pipeline makes them.
+    let estimator = Estimator::from_bundle(&bundle, Device::flex()).unwrap();
+    let scene = BopScene::open(&dir.join("data/train_synt/000000")).unwrap();
+    let inside = |mask: &Mask, points: &[f32], k: &maskedfusion::Intrinsics| {
+        points.chunks_exact(3).filter(|p| {
+            let (u, v) = ((k.fx * p[0] as f64 / p[2] as f64 + k.cx).round(), (k.fy * p[1] as f64 / p[2] as f64 + k.cy).round());
+            u >= 0.0 && v >= 0.0 && mask.get(v as usize, u as usize)
+        }).count()
+    };
+    let (mut plain, mut seg, mut never) =
+        (open(), open().with_segnet_masks(&bundle, 1.0, 0.0).unwrap(), open().with_segnet_masks(&bundle, 1.0, 1.0).unwrap());
+    let mut from_segnet = 0;
+    for item in plain.items.clone() {
+        let sample = scene.sample(item.image_id).unwrap();
+        let frame = sample.frame().unwrap();
+        let object = sample.objects.iter().find(|o| o.gt_index == item.gt_index).unwrap();
+        let class = header.classes.iter().position(|c| c.obj_id == object.obj_id).unwrap();
+        let segnet_mask = estimator.segment_blocking(&frame).unwrap().into_iter().find(|m| m.class == class).map(|m| postprocess(&m.mask));
+        // The share's draw comes first: the fallback equals the annotated example one draw later.
+        let advanced = || {
+            let mut r = SplitMix64::new(4);
+            r.next_f64();
+            r
+        };
+        let a = plain.example(item, &header, &Augment::NONE, &mut advanced()).unwrap();
+        let b = seg.example(item, &header, &Augment::NONE, &mut SplitMix64::new(4)).unwrap();
+        let c = never.example(item, &header, &Augment::NONE, &mut SplitMix64::new(4)).unwrap();
+        // An IoU floor of 1 is never met by a SegNet mask: the annotated example.
+        if let (Some(a), Some(c)) = (&a, &c) {
+            assert_eq!((&a.points, &a.mask, &a.choose), (&c.points, &c.mask, &c.choose));
+        }
+        let (Some(a), Some(b)) = (a, b) else { continue };
+        let k = frame.intrinsics();
+        let annotated = postprocess(&object.mask);
+        assert_eq!(inside(&annotated, &a.points, k), a.points.len() / 3, "annotated example's points lie in its mask");
+        // The targets stay the annotated pose's, whatever the mask.
+        assert_eq!(a.target, b.target);
+        if let Some(m) = segnet_mask {
+            // Every point of the SegNet example comes from SegNet's mask.
+            assert_eq!(inside(&m, &b.points, k), b.points.len() / 3, "object {} SegNet example", object.obj_id);
+            if inside(&annotated, &b.points, k) < b.points.len() / 3 {
+                from_segnet += 1;
+            }
+        } else {
+            assert_eq!(a.points, b.points, "no SegNet mask of the class: the annotated example");
+        }
+    }
+    assert!(from_segnet >= 2, "{from_segnet} examples took points outside the annotated masks");
+}

@@ -174,15 +174,38 @@ pub fn pose_example(
     aug: &Augment,
     rng: &mut SplitMix64,
 ) -> Result<Option<PoseExample>> {
-    let frame = sample.frame()?;
-    let (w, h) = (frame.width() as usize, frame.height() as usize);
     if object.mask.count() == 0 {
         return Ok(None);
     }
     let ragged = (aug.mask_noise > 0.0 && rng.next_f64() < aug.mask_noise as f64)
         .then(|| ragged_mask(&object.mask, rng))
         .filter(|m| m.count() > 0);
-    let mask = preprocess::postprocess(ragged.as_ref().unwrap_or(&object.mask));
+    let input = ragged.as_ref().unwrap_or(&object.mask);
+    pose_example_with_mask(sample, object, input, class_index, symmetric, model_points, num_points, posenet, aug, rng)
+}
+
+/// [`pose_example`] with `input` as the object's mask before the pipeline's post-processing (a
+/// segmenter's mask of the object's class, say) instead of its annotated mask; the targets stay
+/// those of `object`. `None` when `input` leaves nothing to crop.
+#[allow(clippy::too_many_arguments)]
+pub fn pose_example_with_mask(
+    sample: &Sample,
+    object: &SampleObject,
+    input: &Mask,
+    class_index: usize,
+    symmetric: bool,
+    model_points: &[[f32; 3]],
+    num_points: usize,
+    posenet: &PoseNetConfig,
+    aug: &Augment,
+    rng: &mut SplitMix64,
+) -> Result<Option<PoseExample>> {
+    let frame = sample.frame()?;
+    let (w, h) = (frame.width() as usize, frame.height() as usize);
+    if input.count() == 0 || input.width() != w || input.height() != h {
+        return Ok(None);
+    }
+    let mask = preprocess::postprocess(input);
     let bbox = preprocess::linemod_bbox(preprocess::linemod_mask_to_bbox(&mask), h, w);
     if !bbox.fits(h, w) || bbox.height() % 8 != 0 || bbox.width() % 8 != 0 {
         return Ok(None);

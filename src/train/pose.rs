@@ -6,7 +6,7 @@
 //! checkpoint), `log.csv` and `loss.png`; `bundle.mfb` is the input bundle with the trained
 //! PoseNet swapped in, rewritten at every checkpoint.
 
-use super::examples::{Augment, PoseExample, pose_example};
+use super::examples::{Augment, PoseExample, pose_example, pose_example_with_mask};
 use super::loss::{ConfidenceWeight, posenet_loss};
 use crate::bundle::{Bundle, BundleBuilder, POSENET};
 use crate::data::bop::BopScene;
@@ -59,6 +59,14 @@ pub struct PoseTrainConfig {
     /// refiner trains from the resulting bundle, in `OUT/refine`, for `refine_epochs`.
     pub refine_margin: Option<f32>,
     pub refine_epochs: usize,
+    /// Share of the examples whose input mask is the init bundle's own SegNet mask of their class
+    /// in the image, cleaned as the pipeline cleans it ([`crate::pipeline::SegNetSegmenter`]),
+    /// instead of the annotated (or ragged, `augment.mask_noise`) mask: PoseNet then trains on
+    /// the masks it is fed at test time. The targets stay the annotated pose. 0 = off.
+    pub segnet_masks: f32,
+    /// Smallest IoU with the annotated mask for a SegNet mask to be used (below it, or without a
+    /// mask of the class, the example keeps its annotated or ragged mask).
+    pub segnet_min_iou: f32,
 }
 
 impl Default for PoseTrainConfig {
@@ -81,6 +89,8 @@ impl Default for PoseTrainConfig {
             weight: ConfidenceWeight::default(),
             refine_margin: None,
             refine_epochs: 10,
+            segnet_masks: 0.0,
+            segnet_min_iou: 0.3,
         }
     }
 }
@@ -370,6 +380,16 @@ pub struct PoseData {
     /// Every usable instance.
     pub items: Vec<Item>,
     cache: Option<((usize, u32), crate::data::bop::Sample)>,
+    /// [`PoseData::with_segnet_masks`]: the segmenting estimator, the share and the IoU floor,
+    /// and the cached image's SegNet masks.
+    segnet: Option<SegNetMasks>,
+}
+
+struct SegNetMasks {
+    estimator: crate::pipeline::Estimator,
+    share: f32,
+    min_iou: f32,
+    masks: Option<((usize, u32), Vec<crate::pipeline::ObjectMask>)>,
 }
 
 impl PoseData {
@@ -382,7 +402,7 @@ impl PoseData {
         if items.is_empty() {
             return Err(Error::InvalidArgument("no training items: no annotated instance of the bundle's classes".into()));
         }
-        Ok(Self { scenes, obj_ids, model_points, items, cache: None })
+        Ok(Self { scenes, obj_ids, model_points, items, cache: None, segnet: None })
     }
 
     /// The example of `item` (`None` when its mask leaves nothing to crop).
@@ -394,7 +414,34 @@ impl PoseData {
         let Some((_, sample)) = self.cache.as_ref() else { return Ok(None) };
         let Some(object) = sample.objects.iter().find(|o| o.gt_index == item.gt_index) else { return Ok(None) };
         let Some(c) = self.obj_ids.iter().position(|&id| id == object.obj_id) else { return Ok(None) };
-        pose_example(sample, object, c, header.classes[c].symmetric, &self.model_points[c], header.num_points, &header.config.posenet, augment, rng)
+        let (symmetric, points, posenet) = (header.classes[c].symmetric, &self.model_points[c], &header.config.posenet);
+        if let Some(seg) = self.segnet.as_mut() {
+            if seg.share > 0.0 && rng.next_f64() < seg.share as f64 {
+                if seg.masks.as_ref().is_none_or(|(k, _)| *k != key) {
+                    let frame = sample.frame()?;
+                    seg.masks = Some((key, seg.estimator.segment_blocking(&frame)?));
+                }
+                let predicted = seg.masks.as_ref().and_then(|(_, masks)| masks.iter().find(|m| m.class == c));
+                if let Some(m) = predicted.filter(|m| crate::eval::mask_iou(Some(&m.mask), &[&object.mask]) >= seg.min_iou as f64) {
+                    return pose_example_with_mask(sample, object, &m.mask, c, symmetric, points, header.num_points, posenet, augment, rng);
+                }
+            }
+        }
+        pose_example(sample, object, c, symmetric, points, header.num_points, posenet, augment, rng)
+    }
+
+    /// Feeds a `share` of the examples the masks that `bundle`'s SegNet finds (see
+    /// [`PoseTrainConfig::segnet_masks`]); an error when the bundle has no SegNet.
+    pub fn with_segnet_masks(mut self, bundle: &Bundle, share: f32, min_iou: f32) -> Result<Self> {
+        if !(0.0..=1.0).contains(&share) || !(0.0..=1.0).contains(&min_iou) {
+            return Err(Error::InvalidArgument(format!("segnet_masks {share} and segnet_min_iou {min_iou} must lie in [0, 1]")));
+        }
+        let estimator = crate::pipeline::Estimator::from_bundle(bundle, Device::flex())?;
+        if !estimator.has_segnet() {
+            return Err(Error::InvalidArgument("segnet_masks needs an init bundle with a SegNet".into()));
+        }
+        self.segnet = Some(SegNetMasks { estimator, share, min_iou, masks: None });
+        Ok(self)
     }
 }
 
@@ -410,6 +457,9 @@ pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Re
     let mut weight = run.state.weight.unwrap_or(config.weight);
 
     let mut data = PoseData::open(&config.data, &config.objects, &header, config.model_points, config.min_visib)?;
+    if config.segnet_masks > 0.0 {
+        data = data.with_segnet_masks(&run.bundle()?, config.segnet_masks, config.segnet_min_iou)?;
+    }
     let per_epoch = config.max_items_per_epoch.map_or(data.items.len(), |m| m.min(data.items.len()));
     while run.state.epoch < config.epochs {
         let mut order = epoch_order(&data.items, &mut SplitMix64::new(config.seed ^ (run.state.epoch as u64 + 1).wrapping_mul(0xA24B_AED4_963E_E407)));
