@@ -122,6 +122,24 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Fit one logit offset per SegNet label on a validation split (the mean per-class IoU of its
+    /// argmax labels against the annotated masks, `train::calibrate`) and fold them into the
+    /// classifier's bias: the same network with its class boundaries moved.
+    CalibrateSegnet {
+        #[arg(long)]
+        bundle: PathBuf,
+        /// BOP scene folders or splits (validation frames, not the test split).
+        #[arg(long, num_args = 1.., required = true)]
+        data: Vec<PathBuf>,
+        /// At most this many frames.
+        #[arg(long, default_value_t = 200)]
+        frames: usize,
+        /// Largest offset either way (logits; searched in steps of 0.25).
+        #[arg(long, default_value_t = 4.0)]
+        max_offset: f32,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Copy one image of a BOP scene (e.g. from `render`) into a sample folder as the demo and
     /// the SDK tests read it: `rgb.png`, `depth.png`, `label.png`, `camera.json` ({cam_K,
     /// depth_scale}) and `scene_gt.json` (that image's ground-truth list, BOP units).
@@ -587,6 +605,11 @@ fn run() -> Result<()> {
             std::fs::write(&out, &bytes).map_err(|e| Error::Io(format!("{}: {e}", out.display())))?;
             let b = crate::bundle::Bundle::from_bytes(&bytes)?;
             json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "segnet_stages": b.header.config.segnet.stages })
+        }
+        Command::CalibrateSegnet { bundle, data, frames, max_offset, out } => {
+            let (bytes, calibration) = crate::train::calibrate::calibrate_segnet(&read(&bundle)?, &data, frames, max_offset)?;
+            std::fs::write(&out, &bytes).map_err(|e| Error::Io(format!("{}: {e}", out.display())))?;
+            json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "calibration": calibration })
         }
         Command::Sample { icp, vote } => sample_command(icp, vote)?,
     };

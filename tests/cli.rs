@@ -250,3 +250,47 @@ fn widen_segnet_keeps_the_logits_and_composes_onto_a_base() {
     assert_eq!(c.section(SEGNET), bw.section(SEGNET));
     maskedfusion::pipeline::Estimator::from_bundle(&c, device).expect("the composed bundle loads");
 }
+
+#[test]
+fn calibrate_segnet_moves_only_the_class_priors_and_does_not_lower_the_iou() {
+    use burn::prelude::*;
+    use maskedfusion::bundle::{Bundle, POSENET, SEGNET};
+    use maskedfusion::nn::SegNet;
+    let objects = root().join("../shared/objects/lm");
+    assert!(objects.is_dir(), "shared object models not found at {}", objects.display());
+    let dir = scratch("calibrate-");
+    let data = dir.join("data");
+    let _ = std::fs::remove_dir_all(&data);
+    let run = bin().args(["render", "--objects"]).arg(&objects).arg("--out").arg(&data).args(["--scenes", "1", "--images-per-scene", "3", "--seed", "8"]).output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let (base, out) = (root().join("models/default.mfb"), dir.join("cal.mfb"));
+    let run = bin().args(["calibrate-segnet", "--bundle"]).arg(&base).arg("--data").arg(data.join("train_synt")).args(["--max-offset", "2", "--out"]).arg(&out).output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
+    let cal = &v["calibration"];
+    assert_eq!(cal["frames"], 3);
+    let offsets: Vec<f32> = cal["offsets"].as_array().unwrap().iter().map(|o| o.as_f64().unwrap() as f32).collect();
+    let (b, c) = (Bundle::from_bytes(&std::fs::read(&base).unwrap()).unwrap(), Bundle::from_bytes(&std::fs::read(&out).unwrap()).unwrap());
+    assert_eq!(offsets.len(), b.header.config.segnet.num_labels);
+    assert_eq!(offsets[0], 0.0, "the background is the reference");
+    assert!(offsets.iter().all(|o| o.abs() <= 2.0 && (o * 4.0).fract() == 0.0), "within ±2 on the 0.25 grid: {offsets:?}");
+    let (before, after) = (cal["mean_object_iou_before"].as_f64().unwrap(), cal["mean_object_iou_after"].as_f64().unwrap());
+    assert!(after >= before && before > 0.0, "mean object IoU {before} -> {after}");
+    assert_eq!(c.section(POSENET), b.section(POSENET), "only the SegNet changes");
+    // The calibrated SegNet's logits are the old ones plus one constant per label.
+    let device = Device::flex();
+    let load = |b: &Bundle| maskedfusion::weights::load_bytes(SegNet::new(&b.header.config.segnet, &device).unwrap(), b.section(SEGNET).unwrap()).unwrap();
+    let x = Tensor::<4>::random([1, 3, 64, 96], burn::tensor::Distribution::Uniform(-2.0, 2.0), &device);
+    let want = load(&b).forward(x.clone()).unwrap().into_data().try_to_vec::<f32>().unwrap();
+    let got = load(&c).forward(x).unwrap().into_data().try_to_vec::<f32>().unwrap();
+    let plane = 64 * 96;
+    let worst = got.iter().zip(&want).enumerate().map(|(i, (g, w))| (g - w - offsets[i / plane]).abs()).fold(0.0f32, f32::max);
+    assert!(worst < 1e-3, "logits differ from base + offset by {worst}");
+    // Bad bounds and a bundle without frames are typed errors (exit status 2).
+    let bad = bin().args(["calibrate-segnet", "--bundle"]).arg(&base).arg("--data").arg(data.join("train_synt")).args(["--max-offset", "20", "--out"]).arg(dir.join("x.mfb")).output().unwrap();
+    assert!(bad.status.code() == Some(2) && String::from_utf8_lossy(&bad.stderr).contains("logit offset"), "{}", String::from_utf8_lossy(&bad.stderr));
+    let empty = dir.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let none = bin().args(["calibrate-segnet", "--bundle"]).arg(&base).arg("--data").arg(&empty).args(["--out"]).arg(dir.join("y.mfb")).output().unwrap();
+    assert_eq!(none.status.code(), Some(2), "{}", String::from_utf8_lossy(&none.stderr));
+}

@@ -173,6 +173,24 @@ impl SegNet {
         Ok(wide)
     }
 
+    /// This SegNet with `offsets` (one per label) added to its logits, folded into the
+    /// classifier's bias (`train::calibrate`).
+    pub fn with_logit_offsets(&self, offsets: &[f32]) -> Result<SegNet> {
+        let labels = self.classifier.weight.dims()[0];
+        if offsets.len() != labels || offsets.iter().any(|o| !o.is_finite()) {
+            return Err(Error::InvalidArgument(format!("{} logit offsets for {labels} labels (all finite)", offsets.len())));
+        }
+        let mut out = self.clone();
+        let device = self.classifier.weight.device();
+        let add = Tensor::<1>::from_data(TensorData::new(offsets.to_vec(), [labels]), &device);
+        let bias = match &self.classifier.bias {
+            Some(b) => b.val() + add,
+            None => add,
+        };
+        out.classifier.bias = Some(Param::from_tensor(bias));
+        Ok(out)
+    }
+
     /// Per-pixel argmax of the logits `[b, labels, h, w]` → `[b, h, w]` (as `callSS.py` does).
     pub fn labels(logits: Tensor<4>) -> Tensor<3, Int> {
         let [b, _, h, w] = logits.dims();
@@ -243,5 +261,22 @@ mod tests {
         assert!(row(12, 3).iter().any(|v| *v != 0.0), "new output channel has incoming weights");
         assert!(row(3, 12).iter().all(|v| *v == 0.0), "old output ignores the new input channel");
         assert!(net.widened([2, 6, 8, 8, 8], &device).is_err(), "narrowing is refused");
+    }
+
+    #[test]
+    fn logit_offsets_shift_each_label_by_its_constant() {
+        let device = Device::flex();
+        let config = SegNetConfig { in_channels: 3, num_labels: 3, stages: [4, 4, 4, 4, 4] };
+        let net = SegNet::new(&config, &device).unwrap();
+        let x = Tensor::<4>::random([1, 3, 32, 64], burn::tensor::Distribution::Uniform(-2.0, 2.0), &device);
+        let base = net.forward(x.clone()).unwrap().into_data().try_to_vec::<f32>().unwrap();
+        let shifted = net.with_logit_offsets(&[0.0, 1.5, -2.0]).unwrap().forward(x).unwrap().into_data().try_to_vec::<f32>().unwrap();
+        let plane = 32 * 64;
+        for (i, (a, b)) in base.iter().zip(&shifted).enumerate() {
+            let want = a + [0.0, 1.5, -2.0][i / plane];
+            assert!((b - want).abs() <= 1e-4 * want.abs().max(1.0), "logit {i}: {b} against {want}");
+        }
+        assert!(net.with_logit_offsets(&[0.0, 1.0]).is_err(), "one offset per label");
+        assert!(net.with_logit_offsets(&[0.0, f32::NAN, 0.0]).is_err());
     }
 }

@@ -1,5 +1,6 @@
 //! Training (native): DenseFusion's losses and the training loops of the networks.
 
+pub mod calibrate;
 pub mod examples;
 pub mod loss;
 pub mod parallel;
