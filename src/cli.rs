@@ -137,6 +137,10 @@ enum Command {
         /// Largest offset either way (logits; searched in steps of 0.25).
         #[arg(long, default_value_t = 4.0)]
         max_offset: f32,
+        /// `pixels` (the argmax labels' mean per-class IoU) or `largest-blob` (the same after
+        /// keeping each class's largest blob per frame, as the pipeline's clean-up does).
+        #[arg(long, default_value = "pixels")]
+        objective: String,
         #[arg(long)]
         out: PathBuf,
     },
@@ -606,8 +610,8 @@ fn run() -> Result<()> {
             let b = crate::bundle::Bundle::from_bytes(&bytes)?;
             json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "segnet_stages": b.header.config.segnet.stages })
         }
-        Command::CalibrateSegnet { bundle, data, frames, max_offset, out } => {
-            let (bytes, calibration) = crate::train::calibrate::calibrate_segnet(&read(&bundle)?, &data, frames, max_offset)?;
+        Command::CalibrateSegnet { bundle, data, frames, max_offset, objective, out } => {
+            let (bytes, calibration) = crate::train::calibrate::calibrate_segnet(&read(&bundle)?, &data, frames, max_offset, objective.parse()?)?;
             std::fs::write(&out, &bytes).map_err(|e| Error::Io(format!("{}: {e}", out.display())))?;
             json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "calibration": calibration })
         }

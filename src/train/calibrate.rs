@@ -29,6 +29,31 @@ pub struct LogitSet {
     pub labels: usize,
     pub logits: Vec<f32>,
     pub truth: Vec<u8>,
+    /// Each frame's sample grid (rows, columns), in order: the pixels are frame after frame.
+    pub grids: Vec<(usize, usize)>,
+}
+
+/// What the offsets are fitted to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Objective {
+    /// The mean per-class IoU of the argmax labels.
+    Pixels,
+    /// The same after keeping, per frame and class, only the largest 8-connected blob of the
+    /// class's pixels (the rest counted as background), as the pipeline's clean-up does: false
+    /// positives away from the object cost only when they outgrow it.
+    LargestBlob,
+}
+
+impl std::str::FromStr for Objective {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "pixels" => Ok(Self::Pixels),
+            "largest-blob" => Ok(Self::LargestBlob),
+            _ => Err(Error::InvalidArgument(format!("calibration objective `{s}`: pixels or largest-blob"))),
+        }
+    }
 }
 
 impl LogitSet {
@@ -55,23 +80,106 @@ impl LogitSet {
                 self.truth.push(truth[i].min(l as u8 - 1));
             }
         }
+        self.grids.push((rows.div_ceil(stride), cols.div_ceil(stride)));
         Ok(())
+    }
+
+    /// The argmax labels of the logits plus `offsets` (on a tie the lower label wins).
+    pub fn predict(&self, offsets: &[f32]) -> Vec<u8> {
+        let l = self.labels;
+        self.logits
+            .chunks_exact(l)
+            .map(|px| {
+                let mut best = 0;
+                for k in 1..l {
+                    if px[k] + offsets[k] > px[best] + offsets[best] {
+                        best = k;
+                    }
+                }
+                best as u8
+            })
+            .collect()
     }
 
     /// Confusion counts `[truth][predicted]` of the argmax of the logits plus `offsets`.
     pub fn confusion(&self, offsets: &[f32]) -> Vec<Vec<u64>> {
+        self.confusion_of(&self.predict(offsets), Objective::Pixels)
+    }
+
+    /// Confusion counts of the labels `predicted` (one per pixel), as `objective` scores them.
+    pub fn confusion_of(&self, predicted: &[u8], objective: Objective) -> Vec<Vec<u64>> {
         let l = self.labels;
         let mut conf = vec![vec![0u64; l]; l];
-        for (px, &t) in self.logits.chunks_exact(l).zip(&self.truth) {
-            let mut best = 0;
-            for k in 1..l {
-                if px[k] + offsets[k] > px[best] + offsets[best] {
-                    best = k;
-                }
+        let mut kept;
+        let predicted = match objective {
+            Objective::Pixels => predicted,
+            Objective::LargestBlob => {
+                kept = predicted.to_vec();
+                keep_largest_blobs(&mut kept, &self.grids);
+                &kept
             }
-            conf[t as usize][best] += 1;
+        };
+        for (&p, &t) in predicted.iter().zip(&self.truth) {
+            conf[t as usize][p as usize] += 1;
         }
         conf
+    }
+}
+
+/// Per frame of `grids` (frame after frame in `labels`) and per label ≥ 1: only the largest
+/// 8-connected blob keeps its label, the label's other pixels become background (0). Ties go to
+/// the blob met first in row-major order.
+pub fn keep_largest_blobs(labels: &mut [u8], grids: &[(usize, usize)]) {
+    let mut start = 0;
+    let mut comp: Vec<u32> = Vec::new();
+    let mut stack: Vec<usize> = Vec::new();
+    for &(rows, cols) in grids {
+        let n = rows * cols;
+        let Some(frame) = labels.get_mut(start..start + n) else { return };
+        start += n;
+        comp.clear();
+        comp.resize(n, u32::MAX);
+        // (label, size) of each blob; blob ids index it.
+        let mut blobs: Vec<(u8, usize)> = Vec::new();
+        for seed in 0..n {
+            if frame[seed] == 0 || comp[seed] != u32::MAX {
+                continue;
+            }
+            let (label, id) = (frame[seed], blobs.len() as u32);
+            let mut size = 0;
+            comp[seed] = id;
+            stack.push(seed);
+            while let Some(i) = stack.pop() {
+                size += 1;
+                let (r, c) = ((i / cols) as isize, (i % cols) as isize);
+                for dr in -1..=1 {
+                    for dc in -1..=1 {
+                        let (nr, nc) = (r + dr, c + dc);
+                        if nr < 0 || nc < 0 || nr >= rows as isize || nc >= cols as isize {
+                            continue;
+                        }
+                        let j = nr as usize * cols + nc as usize;
+                        if frame[j] == label && comp[j] == u32::MAX {
+                            comp[j] = id;
+                            stack.push(j);
+                        }
+                    }
+                }
+            }
+            blobs.push((label, size));
+        }
+        let mut largest: [Option<(usize, u32)>; 256] = [None; 256];
+        for (id, &(label, size)) in blobs.iter().enumerate() {
+            let slot = &mut largest[label as usize];
+            if slot.is_none_or(|(s, _)| size > s) {
+                *slot = Some((size, id as u32));
+            }
+        }
+        for (v, &id) in frame.iter_mut().zip(&comp) {
+            if *v != 0 && largest[*v as usize].is_none_or(|(_, keep)| keep != id) {
+                *v = 0;
+            }
+        }
     }
 }
 
@@ -95,12 +203,14 @@ pub fn mean_object_iou(conf: &[Vec<u64>]) -> f64 {
     if present.is_empty() { 0.0 } else { present.iter().sum::<f64>() / present.len() as f64 }
 }
 
-/// Offsets (background's fixed at 0) by coordinate ascent on [`mean_object_iou`]: each object
-/// label in turn takes the best value of `grid` with the others held, `rounds` times over.
-pub fn fit_offsets(set: &LogitSet, grid: &[f32], rounds: usize) -> Vec<f32> {
+/// Offsets (background's fixed at 0) by coordinate ascent on [`mean_object_iou`] as `objective`
+/// counts it: each object label in turn takes the best value of `grid` with the others held,
+/// `rounds` times over.
+pub fn fit_offsets(set: &LogitSet, grid: &[f32], rounds: usize, objective: Objective) -> Vec<f32> {
     let l = set.labels;
     let mut offsets = vec![0.0f32; l];
-    let mut best = mean_object_iou(&set.confusion(&offsets));
+    let mut best = mean_object_iou(&set.confusion_of(&set.predict(&offsets), objective));
+    let mut predicted = vec![0u8; set.pixels()];
     for _ in 0..rounds {
         let mut moved = false;
         for k in 1..l {
@@ -122,13 +232,11 @@ pub fn fit_offsets(set: &LogitSet, grid: &[f32], rounds: usize) -> Vec<f32> {
             // the first of a plateau can park a class where the next one cannot win its pixels).
             let mut pick: Option<(f64, f32)> = None;
             for &d in grid {
-                let mut conf = vec![vec![0u64; l]; l];
-                for ((o, margin), &t) in others.iter().zip(&set.truth) {
-                    // As in `confusion`: on a tie the lower label wins.
-                    let p = if d > *margin || (d == *margin && k < *o as usize) { k } else { *o as usize };
-                    conf[t as usize][p] += 1;
+                for (p, (o, margin)) in predicted.iter_mut().zip(&others) {
+                    // As in `predict`: on a tie the lower label wins.
+                    *p = if d > *margin || (d == *margin && k < *o as usize) { k as u8 } else { *o };
                 }
-                let score = mean_object_iou(&conf);
+                let score = mean_object_iou(&set.confusion_of(&predicted, objective));
                 let better = match pick {
                     None => true,
                     Some((s, pd)) => score > s + 1e-9 || (score > s - 1e-9 && d.abs() < pd.abs()),
@@ -153,11 +261,13 @@ pub fn fit_offsets(set: &LogitSet, grid: &[f32], rounds: usize) -> Vec<f32> {
 /// What [`calibrate_segnet`] found.
 #[derive(Debug, Clone, Serialize)]
 pub struct Calibration {
+    pub objective: Objective,
     pub frames: usize,
     pub pixels: usize,
     /// Per label (0 = background), added to the classifier's bias.
     pub offsets: Vec<f32>,
-    /// Per label IoU on the calibration pixels before and after (`null`: label absent).
+    /// Per label IoU on the calibration pixels before and after, as the objective counts it
+    /// (`null`: label absent).
     pub iou_before: Vec<Option<f64>>,
     pub iou_after: Vec<Option<f64>>,
     pub mean_object_iou_before: f64,
@@ -208,7 +318,7 @@ pub fn collect_logits(bundle: &Bundle, data: &[PathBuf], max_frames: usize, stri
 
 /// `bundle` with its SegNet's logit offsets fitted on `data` (see the module docs), each within
 /// ±`max_offset` in steps of 0.25.
-pub fn calibrate_segnet(bundle_bytes: &[u8], data: &[PathBuf], max_frames: usize, max_offset: f32) -> Result<(Vec<u8>, Calibration)> {
+pub fn calibrate_segnet(bundle_bytes: &[u8], data: &[PathBuf], max_frames: usize, max_offset: f32, objective: Objective) -> Result<(Vec<u8>, Calibration)> {
     if !(0.0..=16.0).contains(&max_offset) {
         return Err(Error::InvalidArgument(format!("the largest logit offset must lie in [0, 16], got {max_offset}")));
     }
@@ -216,14 +326,16 @@ pub fn calibrate_segnet(bundle_bytes: &[u8], data: &[PathBuf], max_frames: usize
     let (set, frames) = collect_logits(&bundle, data, max_frames, 2)?;
     let steps = (max_offset / 0.25).floor() as i32;
     let grid: Vec<f32> = (-steps..=steps).map(|i| i as f32 * 0.25).collect();
-    let offsets = fit_offsets(&set, &grid, 3);
-    let (before, after) = (set.confusion(&vec![0.0; set.labels]), set.confusion(&offsets));
+    let offsets = fit_offsets(&set, &grid, 3, objective);
+    let score = |o: &[f32]| set.confusion_of(&set.predict(o), objective);
+    let (before, after) = (score(&vec![0.0; set.labels]), score(&offsets));
     let device = Device::flex();
     let h = &bundle.header;
     let bytes = bundle.section(SEGNET).ok_or_else(|| Error::InvalidWeights("bundle has no SegNet".into()))?;
     let segnet = weights::load_bytes(SegNet::new(&h.config.segnet, &device)?, bytes)?.with_logit_offsets(&offsets)?;
     let out = super::pose::replace_section(bundle_bytes, SEGNET, &weights::save_bytes(&segnet)?)?;
     let calibration = Calibration {
+        objective,
         frames,
         pixels: set.pixels(),
         iou_before: class_ious(&before),
@@ -272,7 +384,7 @@ mod tests {
     fn fitted_offsets_recover_the_lost_class() {
         let s = set();
         let grid: Vec<f32> = (-8..=8).map(|i| i as f32 * 0.25).collect();
-        let offsets = fit_offsets(&s, &grid, 3);
+        let offsets = fit_offsets(&s, &grid, 3, Objective::Pixels);
         assert_eq!(offsets[0], 0.0, "the background is the reference");
         let conf = s.confusion(&offsets);
         // Label 1 must give up the pixels it wins by 0.6 and keep its own (3.0); label 2 must
@@ -283,6 +395,52 @@ mod tests {
     }
 
     #[test]
+    fn largest_blobs_keep_one_blob_per_label_and_frame() {
+        // Two 3×4 frames. Frame 1: label 1 in a blob of 3 (diagonal neighbours join) and a lone
+        // pixel; label 2 in one blob of 2. Frame 2: label 1 twice, sizes 1 and 2.
+        #[rustfmt::skip]
+        let mut labels = vec![
+            1, 0, 0, 1,
+            0, 1, 2, 0,
+            0, 1, 2, 0,
+
+            1, 0, 1, 1,
+            0, 0, 0, 0,
+            0, 0, 0, 0,
+        ];
+        keep_largest_blobs(&mut labels, &[(3, 4), (3, 4)]);
+        #[rustfmt::skip]
+        let want = vec![
+            1, 0, 0, 0,
+            0, 1, 2, 0,
+            0, 1, 2, 0,
+
+            0, 0, 1, 1,
+            0, 0, 0, 0,
+            0, 0, 0, 0,
+        ];
+        assert_eq!(labels, want);
+    }
+
+    #[test]
+    fn the_blob_objective_forgives_stray_false_positives() {
+        // One 1×6 frame: label 1 truly covers pixels 0–1; its logit also wins a stray pixel 4.
+        let mut s = LogitSet::new(2);
+        for (i, t) in [1u8, 1, 0, 0, 0, 0].into_iter().enumerate() {
+            s.logits.extend(if i < 2 || i == 4 { [0.0, 1.0] } else { [1.0, 0.0] });
+            s.truth.push(t);
+        }
+        s.grids.push((1, 6));
+        let p = s.predict(&[0.0, 0.0]);
+        assert_eq!(p, vec![1, 1, 0, 0, 1, 0]);
+        let ious = |o| class_ious(&s.confusion_of(&p, o))[1].unwrap();
+        assert!((ious(Objective::Pixels) - 2.0 / 3.0).abs() < 1e-12);
+        assert_eq!(ious(Objective::LargestBlob), 1.0, "the stray pixel is its own, smaller blob");
+        assert_eq!("largest-blob".parse::<Objective>().unwrap(), Objective::LargestBlob);
+        assert!("blob".parse::<Objective>().is_err());
+    }
+
+    #[test]
     fn push_checks_sizes_and_takes_pixel_major_samples() {
         let mut s = LogitSet::new(2);
         // 2 labels × 2 × 3 frame; keep the top-left 2 × 2 with stride 1.
@@ -290,6 +448,7 @@ mod tests {
         s.push(&logits, &[0, 1, 1, 0, 0, 1], 2, 3, 2, 2, 1).unwrap();
         assert_eq!(s.logits, vec![0.0, 10.0, 1.0, 11.0, 3.0, 13.0, 4.0, 14.0]);
         assert_eq!(s.truth, vec![0, 1, 0, 0]);
+        assert_eq!(s.grids, vec![(2, 2)]);
         assert!(s.push(&logits[..11], &[0; 6], 2, 3, 2, 2, 1).is_err());
         assert!(s.push(&logits, &[0; 6], 2, 3, 3, 2, 1).is_err());
     }
