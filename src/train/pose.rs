@@ -457,7 +457,8 @@ pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Re
     let mut weight = run.state.weight.unwrap_or(config.weight);
 
     let mut data = PoseData::open(&config.data, &config.objects, &header, config.model_points, config.min_visib)?;
-    if config.segnet_masks > 0.0 {
+    if config.segnet_masks != 0.0 {
+        // Negative or NaN shares reach the range check there.
         data = data.with_segnet_masks(&run.bundle()?, config.segnet_masks, config.segnet_min_iou)?;
     }
     let per_epoch = config.max_items_per_epoch.map_or(data.items.len(), |m| m.min(data.items.len()));
