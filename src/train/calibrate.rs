@@ -219,7 +219,7 @@ pub fn fit_offsets(set: &LogitSet, grid: &[f32], rounds: usize, objective: Objec
                 .logits
                 .chunks_exact(l)
                 .map(|px| {
-                    let mut o = if k == 0 { 1 } else { 0 };
+                    let mut o = 0; // k ≥ 1: the background is always another label
                     for j in 0..l {
                         if j != k && px[j] + offsets[j] > px[o] + offsets[o] {
                             o = j;
