@@ -14,12 +14,15 @@ export interface WasmOptions {
   seed?: number;
   icpIterations?: number;
   poseVote?: PoseVote;
+  poseHypotheses?: number;
+  segnetFlip?: boolean;
 }
 
-const KNOWN_KEYS: ReadonlySet<string> = new Set(['refineIterations', 'classes', 'masks', 'minPixels', 'seed', 'icpIterations', 'poseVote']);
+const KNOWN_KEYS: ReadonlySet<string> = new Set(['refineIterations', 'classes', 'masks', 'minPixels', 'seed', 'icpIterations', 'poseVote', 'poseHypotheses', 'segnetFlip']);
 const POSE_VOTES: ReadonlySet<string> = new Set<PoseVote>(['most-confident', 'mean']);
 const MAX_REFINE_ITERATIONS = 32;
 const MAX_ICP_ITERATIONS = 100;
+const MAX_POSE_HYPOTHESES = 17;
 
 function isCount(v: unknown): v is number {
   return typeof v === 'number' && Number.isSafeInteger(v) && v >= 0;
@@ -33,7 +36,7 @@ export function readOptions(options: EstimateOptions | undefined): { wasm: WasmO
     if (!KNOWN_KEYS.has(key)) fail('INVALID_ARGUMENT', `unknown option '${key}' (known: ${[...KNOWN_KEYS].join(', ')})`);
   }
   const wasm: WasmOptions = {};
-  const { refineIterations, classes, minPixels, seed, icpIterations, poseVote } = options;
+  const { refineIterations, classes, minPixels, seed, icpIterations, poseVote, poseHypotheses, segnetFlip } = options;
   if (refineIterations !== undefined) {
     if (!isCount(refineIterations) || refineIterations > MAX_REFINE_ITERATIONS) {
       fail('INVALID_ARGUMENT', `refineIterations must be an integer in 0..=${MAX_REFINE_ITERATIONS} (got ${String(refineIterations)})`);
@@ -65,6 +68,16 @@ export function readOptions(options: EstimateOptions | undefined): { wasm: WasmO
       fail('INVALID_ARGUMENT', `poseVote must be one of ${[...POSE_VOTES].map((v) => `'${v}'`).join(', ')} (got ${JSON.stringify(poseVote) ?? String(poseVote)})`);
     }
     wasm.poseVote = poseVote;
+  }
+  if (poseHypotheses !== undefined) {
+    if (!isCount(poseHypotheses) || poseHypotheses < 1 || poseHypotheses > MAX_POSE_HYPOTHESES) {
+      fail('INVALID_ARGUMENT', `poseHypotheses must be an integer in 1..=${MAX_POSE_HYPOTHESES} (got ${String(poseHypotheses)})`);
+    }
+    wasm.poseHypotheses = poseHypotheses;
+  }
+  if (segnetFlip !== undefined) {
+    if (typeof segnetFlip !== 'boolean') fail('INVALID_ARGUMENT', `segnetFlip must be true or false (got ${JSON.stringify(segnetFlip) ?? String(segnetFlip)})`);
+    wasm.segnetFlip = segnetFlip;
   }
   return { wasm, masks: options.masks };
 }

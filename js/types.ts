@@ -236,6 +236,21 @@ export interface EstimateOptions {
    * poses more objects right (see the model card). The refiner and ICP start from the result.
    */
   poseVote?: PoseVote;
+  /**
+   * Pose hypotheses told apart by how well the posed model fits the observed depth, 1..=17
+   * (1 = off, default; not part of MaskedFusion): the voted pose and the poses of the most
+   * confident points whose rotations differ by at least 10° from those before them. Each is polished by the ICP first (`icpIterations`); the one whose model explains
+   * most of the mask's depth, less the model points it puts in front of that depth, wins. Use it
+   * with ICP: without, it poses fewer objects right (see the model card). Needs object meshes,
+   * else `INVALID_ARGUMENT`.
+   */
+  poseHypotheses?: number;
+  /**
+   * SegNet also segments the frame mirrored left to right and its scores are averaged over both
+   * (test-time augmentation): better masks for twice the segmentation time. Default false;
+   * no effect when you supply `masks`.
+   */
+  segnetFlip?: boolean;
 }
 
 /** One object class of the loaded model. */

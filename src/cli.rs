@@ -71,6 +71,14 @@ enum Command {
         /// or `mean` (confidence-weighted mean over all points, not part of MaskedFusion).
         #[arg(long, default_value = "most-confident", value_parser = parse_vote)]
         vote: crate::pipeline::PoseVote,
+        /// Pose hypotheses told apart by their fit to the depth (1 = off, the paper's pipeline; each
+        /// is polished by the ICP first when `--icp` > 0). Not part of MaskedFusion.
+        #[arg(long, default_value_t = 1)]
+        hypotheses: usize,
+        /// SegNet masks: SegNet also sees the frame mirrored and averages its logits over both
+        /// (test-time augmentation, twice the segmentation work).
+        #[arg(long)]
+        segnet_flip: bool,
     },
     /// Write a model bundle with freshly initialised (untrained) networks for the objects of a
     /// BOP models folder (`models_info.json`, optional `names.json`, `obj_NNNNNN.ply` in mm):
@@ -197,8 +205,16 @@ struct EvalArgs {
     /// or `mean` (confidence-weighted mean over all points, not part of MaskedFusion).
     #[arg(long, default_value = "most-confident", value_parser = parse_vote)]
     vote: crate::pipeline::PoseVote,
+    /// Pose hypotheses told apart by their fit to the depth (1 = off, the paper's pipeline; each
+    /// is polished by the ICP first when `--icp` > 0). Not part of MaskedFusion.
+    #[arg(long, default_value_t = 1)]
+    hypotheses: usize,
     #[arg(long)]
     max_frames: Option<usize>,
+    /// `--masks pipeline`: SegNet also sees each frame mirrored and averages its logits over
+    /// both (test-time augmentation, twice the segmentation work).
+    #[arg(long)]
+    segnet_flip: bool,
     #[arg(long)]
     json: Option<PathBuf>,
     #[arg(long)]
@@ -224,6 +240,8 @@ fn eval_command(a: &EvalArgs) -> Result<serde_json::Value> {
             refine_iterations: a.refine,
             icp_iterations: a.icp,
             pose_vote: a.vote,
+            pose_hypotheses: a.hypotheses,
+            segnet_flip: a.segnet_flip,
             ..Default::default()
         },
         max_frames: a.max_frames,
@@ -615,7 +633,7 @@ fn run() -> Result<()> {
             std::fs::write(&out, &bytes).map_err(|e| Error::Io(format!("{}: {e}", out.display())))?;
             json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "calibration": calibration })
         }
-        Command::Sample { icp, vote } => sample_command(icp, vote)?,
+        Command::Sample { icp, vote, hypotheses, segnet_flip } => sample_command(icp, vote, hypotheses, segnet_flip)?,
     };
     // A closed pipe (`| head`) is not an error worth a panic.
     let _ = std::io::Write::write_all(&mut std::io::stdout(), format!("{}\n", serde_json::to_string_pretty(&out).unwrap_or_default()).as_bytes());
@@ -626,7 +644,7 @@ fn run() -> Result<()> {
 /// (`samples/index.json`), each pose scored against the sample's ground truth (ADD, ADD-S for
 /// symmetric objects, pass = below 10 % of the diameter); without one, `preprocess` on
 /// `samples/lmo-000003` with its ground truth.
-fn sample_command(icp: usize, vote: crate::pipeline::PoseVote) -> Result<serde_json::Value> {
+fn sample_command(icp: usize, vote: crate::pipeline::PoseVote, hypotheses: usize, segnet_flip: bool) -> Result<serde_json::Value> {
     use crate::pipeline::{EstimateOptions, Estimator, ObjectMask, ProvidedMasks};
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples");
     let Some(model) = default_model() else {
@@ -657,7 +675,7 @@ fn sample_command(icp: usize, vote: crate::pipeline::PoseVote) -> Result<serde_j
     for entry in index.as_array().into_iter().flatten() {
         let dir = root.join(entry["dir"].as_str().unwrap_or_default());
         let frame = load_frame(&dir.join("rgb.png"), &dir.join("depth.png"), &dir.join("camera.json"), None)?;
-        let options = EstimateOptions { icp_iterations: icp, pose_vote: vote, ..Default::default() };
+        let options = EstimateOptions { icp_iterations: icp, pose_vote: vote, pose_hypotheses: hypotheses, segnet_flip, ..Default::default() };
         let result = if entry["masks"].as_bool() == Some(true) {
             let (w, h) = (frame.width() as usize, frame.height() as usize);
             let labels = load_labels(&dir.join("label.png"), w, h)?;
@@ -669,7 +687,7 @@ fn sample_command(icp: usize, vote: crate::pipeline::PoseVote) -> Result<serde_j
             }
             estimator.estimate_poses_blocking(&frame, &ProvidedMasks(masks), &options)?
         } else {
-            estimator.estimate_poses_blocking(&frame, &estimator.segmenter()?, &options)?
+            estimator.estimate_poses_blocking(&frame, &estimator.segmenter()?.flip(options.segnet_flip), &options)?
         };
         let gt = parse(&dir.join("scene_gt.json"))?;
         let mut objects = Vec::new();
@@ -960,6 +978,14 @@ struct EstimateArgs {
     /// or `mean` (confidence-weighted mean over all points, not part of MaskedFusion).
     #[arg(long, default_value = "most-confident", value_parser = parse_vote)]
     vote: crate::pipeline::PoseVote,
+    /// Pose hypotheses told apart by their fit to the depth (1 = off, the paper's pipeline; each
+    /// is polished by the ICP first when `--icp` > 0). Not part of MaskedFusion.
+    #[arg(long, default_value_t = 1)]
+    hypotheses: usize,
+    /// SegNet masks: SegNet also sees the frame mirrored and averages its logits over both
+    /// (test-time augmentation, twice the segmentation work).
+    #[arg(long)]
+    segnet_flip: bool,
     /// Write the RGB with the posed models' outlines drawn over it.
     #[arg(long)]
     overlay: Option<PathBuf>,
@@ -994,7 +1020,14 @@ fn estimate_command(a: &EstimateArgs) -> Result<serde_json::Value> {
     let bundle = crate::bundle::Bundle::from_bytes(&bytes)?;
     let frame = load_frame(&a.rgb, &a.depth, &a.intrinsics, a.depth_scale)?;
     let estimator = Estimator::from_bundle(&bundle, burn::prelude::Device::flex())?;
-    let options = EstimateOptions { refine_iterations: a.refine, icp_iterations: a.icp, pose_vote: a.vote, ..Default::default() };
+    let options = EstimateOptions {
+        refine_iterations: a.refine,
+        icp_iterations: a.icp,
+        pose_vote: a.vote,
+        pose_hypotheses: a.hypotheses,
+        segnet_flip: a.segnet_flip,
+        ..Default::default()
+    };
     let result = match &a.masks {
         Some(p) => {
             let (w, h) = (frame.width() as usize, frame.height() as usize);
@@ -1007,7 +1040,7 @@ fn estimate_command(a: &EstimateArgs) -> Result<serde_json::Value> {
             }
             estimator.estimate_poses_blocking(&frame, &ProvidedMasks(masks), &options)?
         }
-        None => estimator.estimate_poses_blocking(&frame, &estimator.segmenter()?, &options)?,
+        None => estimator.estimate_poses_blocking(&frame, &estimator.segmenter()?.flip(options.segnet_flip), &options)?,
     };
     if let Some(p) = &a.overlay {
         overlay(&frame, &bundle, &result, p)?;

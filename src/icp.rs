@@ -93,6 +93,11 @@ impl KdTree {
         self.points.is_empty()
     }
 
+    /// The points (in the tree's order, not the input's).
+    pub fn points(&self) -> &[V3] {
+        &self.points
+    }
+
     /// The nearest point to `q` and its squared distance; `None` for an empty tree.
     pub fn nearest(&self, q: V3) -> Option<(V3, f64)> {
         if self.nodes.is_empty() {
@@ -176,6 +181,17 @@ fn rms(pairs: &[(V3, V3, f64)], threshold: f64) -> (f64, usize) {
         }
     }
     if n == 0 { (f64::INFINITY, 0) } else { ((s / n as f64).sqrt(), n) }
+}
+
+/// The share of the observed points `cloud` (camera frame) whose nearest model point under
+/// `pose` lies within `threshold` metres: how much of what the camera sees the posed model
+/// explains. 0 for an empty cloud or tree.
+pub fn inlier_fraction(tree: &KdTree, cloud: &[V3], pose: &Pose, threshold: f64) -> f64 {
+    if cloud.is_empty() || tree.is_empty() {
+        return 0.0;
+    }
+    let inliers = pairs(tree, cloud, pose).iter().filter(|p| p.2 <= threshold).count();
+    inliers as f64 / cloud.len() as f64
 }
 
 /// Refines `init` (model → camera) so that the model points `tree` fit the observed points

@@ -75,11 +75,31 @@ pub struct EstimateOptions {
     /// How PoseNet's per-point predictions become one pose ([`PoseVote`]): `most-confident` (the
     /// paper's rule, default) or `mean` (confidence-weighted mean over all points).
     pub pose_vote: PoseVote,
+    /// Pose hypotheses checked against the depth (1 = off, the paper's pipeline): the voted pose
+    /// and the poses of the next most confident points whose rotations differ
+    /// ([`crate::nn::estimate::Estimate::hypotheses`]), each polished by the ICP when
+    /// `icp_iterations > 0`; the one whose model best explains the observed points (minus the
+    /// model points it puts in front of the observed surface) wins. Needs the bundle's object
+    /// meshes. Not part of MaskedFusion.
+    pub pose_hypotheses: usize,
+    /// SegNet also sees the frame mirrored left to right and its logits are averaged over both
+    /// passes (test-time augmentation; twice the segmentation time). For the SegNet stage only:
+    /// callers that build the segmenter themselves pass it to [`SegNetSegmenter::flip`].
+    pub segnet_flip: bool,
 }
 
 impl Default for EstimateOptions {
     fn default() -> Self {
-        Self { refine_iterations: 2, classes: None, min_pixels: 100, seed: 0, icp_iterations: 0, pose_vote: PoseVote::MostConfident }
+        Self {
+            refine_iterations: 2,
+            classes: None,
+            min_pixels: 100,
+            seed: 0,
+            icp_iterations: 0,
+            pose_vote: PoseVote::MostConfident,
+            pose_hypotheses: 1,
+            segnet_flip: false,
+        }
     }
 }
 
@@ -95,9 +115,15 @@ impl EstimateOptions {
         if self.icp_iterations > MAX_ICP_ITERATIONS {
             return Err(Error::InvalidArgument(format!("icpIterations must be 0..={MAX_ICP_ITERATIONS}, got {}", self.icp_iterations)));
         }
+        if !(1..=MAX_POSE_HYPOTHESES).contains(&self.pose_hypotheses) {
+            return Err(Error::InvalidArgument(format!("poseHypotheses must be 1..={MAX_POSE_HYPOTHESES}, got {}", self.pose_hypotheses)));
+        }
         Ok(())
     }
 }
+
+/// Upper bound of [`EstimateOptions::pose_hypotheses`] (the voted pose and every point hypothesis).
+pub const MAX_POSE_HYPOTHESES: usize = crate::nn::estimate::MAX_HYPOTHESES + 1;
 
 /// Upper bound of [`EstimateOptions::icp_iterations`].
 pub const MAX_ICP_ITERATIONS: usize = 100;
@@ -244,7 +270,7 @@ impl Estimator {
     /// This estimator's SegNet as a [`Segmenter`].
     pub fn segmenter(&self) -> Result<SegNetSegmenter<'_>> {
         match &self.segnet {
-            Some(segnet) => Ok(SegNetSegmenter { estimator: self, segnet, raw: false }),
+            Some(segnet) => Ok(SegNetSegmenter { estimator: self, segnet, raw: false, flip: false }),
             None => Err(Error::InvalidArgument("this model has no SegNet: supply masks".into())),
         }
     }
@@ -349,17 +375,37 @@ impl Estimator {
         let q = est.pose();
         let mut pose = Pose { rotation: quaternion_matrix(q.q), translation: q.t };
         let t2 = now_ms();
-        if options.icp_iterations > 0 {
+        if options.icp_iterations > 0 || options.pose_hypotheses > 1 {
             let tree = self.icp_models.get(class_index).and_then(Option::as_ref).ok_or_else(|| {
-                Error::InvalidArgument(format!("icpIterations needs the model points of {}: the bundle has no mesh of it", class.name))
+                Error::InvalidArgument(format!(
+                    "icpIterations and poseHypotheses need the model points of {}: the bundle has no mesh of it",
+                    class.name
+                ))
             })?;
             let stride = valid.len().div_ceil(ICP_MAX_POINTS).max(1);
             let picked: Vec<usize> = valid.iter().step_by(stride).copied().collect();
             let observed = preprocess::backproject(&crop.depth, cw, &crop_k, &whole, &picked, DepthConvention::Metres)?;
             let observed: Vec<[f64; 3]> = observed.iter().map(|p| p.map(f64::from)).collect();
-            pose = icp::refine(tree, &observed, pose, &IcpOptions::for_diameter(options.icp_iterations, class.diameter)).pose;
+            let icp_options = IcpOptions::for_diameter(options.icp_iterations, class.diameter);
+            let polish = |p: Pose| if options.icp_iterations > 0 { icp::refine(tree, &observed, p, &icp_options).pose } else { p };
+            pose = polish(pose);
+            if options.pose_hypotheses > 1 {
+                let depth = DepthView { depth: &crop.depth, width: cw, height: ch, k: &crop_k };
+                let score = |p: &Pose| depth_fit(tree, &observed, &depth, p, class.diameter);
+                let mut best = score(&pose);
+                let points = est.hypotheses.iter().map(|h| Pose { rotation: quaternion_matrix(h.q), translation: h.t });
+                for start in points.take(options.pose_hypotheses - 1) {
+                    let candidate = polish(start);
+                    let s = score(&candidate);
+                    // Strictly better: on a tie the voted pose stays.
+                    if s > best {
+                        best = s;
+                        pose = candidate;
+                    }
+                }
+            }
         }
-        let icp_ms = if options.icp_iterations > 0 { now_ms() - t2 } else { 0.0 };
+        let icp_ms = if options.icp_iterations > 0 || options.pose_hypotheses > 1 { now_ms() - t2 } else { 0.0 };
         Ok(ObjectPose {
             class_index,
             obj_id: class.obj_id,
@@ -466,6 +512,7 @@ pub struct SegNetSegmenter<'a> {
     estimator: &'a Estimator,
     segnet: &'a SegNet,
     raw: bool,
+    flip: bool,
 }
 
 impl SegNetSegmenter<'_> {
@@ -473,6 +520,13 @@ impl SegNetSegmenter<'_> {
     /// selection.
     pub fn raw(mut self, raw: bool) -> Self {
         self.raw = raw;
+        self
+    }
+
+    /// `true`: SegNet also sees the frame mirrored left to right, and its logits are the mean of
+    /// both passes (test-time augmentation: twice SegNet's work).
+    pub fn flip(mut self, flip: bool) -> Self {
+        self.flip = flip;
         self
     }
 }
@@ -497,7 +551,13 @@ impl Segmenter for SegNetSegmenter<'_> {
         let (rgb, _, pw, ph) = segnet_input(&frame.rgb().data, &vec![0u8; w * h], w, h, f);
         let planes = normalize_rgb(&rgb, ph * pw).ok_or_else(|| Error::SizeMismatch("frame buffer".into()))?;
         let x = image_tensor(planes, 3, ph, pw, &self.estimator.device)?;
-        let small = SegNet::labels(self.segnet.forward(x)?);
+        let logits = if self.flip {
+            let mirrored = self.segnet.forward(x.clone().flip([3]))?.flip([3]);
+            (self.segnet.forward(x)? + mirrored) * 0.5
+        } else {
+            self.segnet.forward(x)?
+        };
+        let small = SegNet::labels(logits);
         let data = small
             .into_data_async()
             .await
@@ -535,9 +595,149 @@ impl Segmenter for SegNetSegmenter<'_> {
     }
 }
 
+/// A crop's masked depth (metres, 0 = none) and its intrinsics.
+struct DepthView<'a> {
+    depth: &'a [f32],
+    width: usize,
+    height: usize,
+    k: &'a crate::Intrinsics,
+}
+
+/// How well `pose` puts the model (`tree`, model frame) on the observed points: the share of
+/// `observed` within 3 % of the `diameter` of the posed model's surface, less the share of the
+/// model points that land on a pixel with depth but lie more than that in front of it (the
+/// camera would see them there, and sees something farther instead).
+fn depth_fit(tree: &KdTree, observed: &[[f64; 3]], depth: &DepthView<'_>, pose: &Pose, diameter: f64) -> f64 {
+    let tolerance = (0.03 * diameter).max(0.003);
+    let explained = icp::inlier_fraction(tree, observed, pose, tolerance);
+    let (mut seen, mut in_front) = (0usize, 0usize);
+    for &m in tree.points() {
+        let p = pose.transform_point(m);
+        if !(p[2] > 0.0) {
+            continue;
+        }
+        let u = depth.k.fx * p[0] / p[2] + depth.k.cx;
+        let v = depth.k.fy * p[1] / p[2] + depth.k.cy;
+        if !(u >= 0.0 && v >= 0.0 && u < depth.width as f64 && v < depth.height as f64) {
+            continue;
+        }
+        let d = f64::from(depth.depth[v as usize * depth.width + u as usize]);
+        if d > 0.0 {
+            seen += 1;
+            if p[2] < d - tolerance {
+                in_front += 1;
+            }
+        }
+    }
+    let violated = if seen == 0 { 0.0 } else { in_front as f64 / seen as f64 };
+    explained - violated
+}
+
 /// A k-d tree over at most [`ICP_MODEL_POINTS`] of `vertices` (an even subsample), metres.
 fn icp_model(vertices: &[[f32; 3]]) -> KdTree {
     let stride = vertices.len().div_ceil(ICP_MODEL_POINTS).max(1);
     let points: Vec<[f64; 3]> = vertices.iter().step_by(stride).map(|v| v.map(f64::from)).collect();
     KdTree::new(&points)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The surface of an 8 × 4 × 2 cm box (2 mm grid) with a 2 cm cube on one corner of its
+    /// +z face, so that no rotation maps it onto itself; model frame, metres.
+    fn lopsided_box() -> Vec<[f64; 3]> {
+        let mut pts = Vec::new();
+        let mut face = |half: [f64; 3], lo: [f64; 3]| {
+            // The six faces of the box with corner `lo` and half sizes `half`.
+            let steps = half.map(|h| (2.0 * h / 0.002).round() as usize);
+            for axis in 0..3 {
+                let (a, b) = ((axis + 1) % 3, (axis + 2) % 3);
+                for side in [0.0, 2.0 * half[axis]] {
+                    for i in 0..=steps[a] {
+                        for j in 0..=steps[b] {
+                            let mut p = lo;
+                            p[axis] += side;
+                            p[a] += i as f64 * 0.002;
+                            p[b] += j as f64 * 0.002;
+                            pts.push(p);
+                        }
+                    }
+                }
+            }
+        };
+        face([0.04, 0.02, 0.01], [-0.04, -0.02, -0.01]);
+        face([0.01, 0.01, 0.01], [0.02, 0.0, 0.01]);
+        pts
+    }
+
+    /// A z-buffer depth image (metres, 0 = nothing) of `model` at `pose`, and its points.
+    fn render(model: &[[f64; 3]], pose: &Pose, k: &crate::Intrinsics, w: usize, h: usize) -> (Vec<f32>, Vec<[f64; 3]>) {
+        let mut depth = vec![0f32; w * h];
+        for &m in model {
+            let p = pose.transform_point(m);
+            let (u, v) = (k.fx * p[0] / p[2] + k.cx, k.fy * p[1] / p[2] + k.cy);
+            if u >= 0.0 && v >= 0.0 && (u as usize) < w && (v as usize) < h {
+                let d = &mut depth[v as usize * w + u as usize];
+                if *d == 0.0 || (p[2] as f32) < *d {
+                    *d = p[2] as f32;
+                }
+            }
+        }
+        let mut cloud = Vec::new();
+        for (i, &d) in depth.iter().enumerate() {
+            if d > 0.0 {
+                let (u, v, z) = ((i % w) as f64 + 0.5, (i / w) as f64 + 0.5, f64::from(d));
+                cloud.push([(u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z]);
+            }
+        }
+        (depth, cloud)
+    }
+
+    fn rotation(axis: usize, deg: f64) -> [[f64; 3]; 3] {
+        let (s, c) = deg.to_radians().sin_cos();
+        let (a, b) = ((axis + 1) % 3, (axis + 2) % 3);
+        let mut r = [[0.0; 3]; 3];
+        r[axis][axis] = 1.0;
+        r[a][a] = c;
+        r[a][b] = -s;
+        r[b][a] = s;
+        r[b][b] = c;
+        r
+    }
+
+    #[test]
+    fn depth_fit_prefers_the_true_pose_over_rotated_flipped_and_shifted_ones() {
+        let model = lopsided_box();
+        let tree = KdTree::new(&model);
+        let (w, h) = (140, 140);
+        let k = crate::Intrinsics::new(500.0, 500.0, 70.0, 70.0).unwrap();
+        // 150° about x: the face with the cube looks at the camera, and one long side shows.
+        let truth = Pose { rotation: rotation(0, 150.0), translation: [0.0, 0.0, 0.5] };
+        let (depth, observed) = render(&model, &truth, &k, w, h);
+        assert!(observed.len() > 2000, "{}", observed.len());
+        let view = DepthView { depth: &depth, width: w, height: h, k: &k };
+        let diameter = (0.08f64.powi(2) + 0.04f64.powi(2) + 0.03f64.powi(2)).sqrt();
+        let fit = |p: &Pose| depth_fit(&tree, &observed, &view, p, diameter);
+        let right = fit(&truth);
+        assert!(right > 0.95, "true pose fit {right}");
+        let turned = |axis: usize, deg: f64| {
+            let (a, b) = (truth.rotation, rotation(axis, deg));
+            let r = std::array::from_fn(|i| std::array::from_fn(|j| (0..3).map(|l| a[i][l] * b[l][j]).sum()));
+            Pose { rotation: r, translation: truth.translation }
+        };
+        for (what, wrong) in [
+            ("90° about the model's z", turned(2, 90.0)),
+            ("180° about the model's x (bump at the back)", turned(0, 180.0)),
+            ("180° about the model's z (bump at the other corner)", turned(2, 180.0)),
+            ("2 cm towards the camera", Pose { translation: [0.0, 0.0, 0.48], ..truth }),
+        ] {
+            let f = fit(&wrong);
+            assert!(f < right - 0.02, "{what}: fit {f} against the true pose's {right}");
+        }
+        // Two centimetres in front of the surface: nothing explained, and the near half of the
+        // model (about a quarter of the points over pixels with depth) in front of it.
+        let ahead = fit(&Pose { translation: [0.0, 0.0, 0.48], ..truth });
+        assert!(ahead < -0.2, "{ahead}");
+    }
 }

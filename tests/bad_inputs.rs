@@ -717,6 +717,11 @@ fn option_cases() -> Vec<Case> {
     out.push(case("options", "refine_iterations 33 with SegNet", code("INVALID_ARGUMENT"), |f| {
         f.est.estimate_poses_blocking(&f.frame, &f.est.segmenter()?, &EstimateOptions { refine_iterations: 33, ..good_options() }).map(|r| r.objects)
     }));
+    for hypotheses in [0usize, 18, usize::MAX] {
+        out.push(case("options", format!("pose_hypotheses {hypotheses}"), code("INVALID_ARGUMENT"), move |f| {
+            f.estimate(vec![f.ape.clone()], &EstimateOptions { pose_hypotheses: hypotheses, ..good_options() })
+        }));
+    }
     // Unknown class ids are an error (as in the SDK); known ones filter.
     for (name, classes) in [("an unknown id", vec![2u32]), ("u32::MAX", vec![u32::MAX]), ("the ape and an unknown id", vec![1, 4])] {
         out.push(case("options", format!("classes: {name}"), code("INVALID_ARGUMENT"), move |f| {

@@ -226,8 +226,9 @@ fn pose_vote_options_parse_as_the_sdk_spells_them() {
     use maskedfusion::pipeline::PoseVote;
     let default = serde_json::to_value(EstimateOptions::default()).unwrap();
     assert_eq!(default["poseVote"], "most-confident");
-    let mean: EstimateOptions = serde_json::from_str(r#"{"poseVote": "mean", "icpIterations": 30}"#).unwrap();
-    assert_eq!((mean.pose_vote, mean.icp_iterations), (PoseVote::Mean, 30));
+    assert_eq!(default["poseHypotheses"], 1);
+    let mean: EstimateOptions = serde_json::from_str(r#"{"poseVote": "mean", "icpIterations": 30, "poseHypotheses": 8}"#).unwrap();
+    assert_eq!((mean.pose_vote, mean.icp_iterations, mean.pose_hypotheses), (PoseVote::Mean, 30, 8));
     for bad in [r#"{"poseVote": "median"}"#, r#"{"poseVote": "Mean"}"#, r#"{"poseVote": 1}"#] {
         assert!(serde_json::from_str::<EstimateOptions>(bad).is_err(), "{bad}");
     }
@@ -248,6 +249,9 @@ fn icp_needs_model_points_and_brings_the_default_models_poses_closer() {
     let lite = Estimator::from_bundle(&Bundle::from_bytes(&lite_bundle(&device)).unwrap(), device.clone()).unwrap();
     let masks = masks_from_labels(&labels, w, h, &lite);
     let err = lite.estimate_poses_blocking(&frame, &ProvidedMasks(masks.clone()), &icp).unwrap_err();
+    assert!(matches!(err, maskedfusion::Error::InvalidArgument(_)) && err.to_string().contains("mesh"), "{err}");
+    let hypotheses = EstimateOptions { refine_iterations: 0, pose_hypotheses: 4, ..Default::default() };
+    let err = lite.estimate_poses_blocking(&frame, &ProvidedMasks(masks.clone()), &hypotheses).unwrap_err();
     assert!(matches!(err, maskedfusion::Error::InvalidArgument(_)) && err.to_string().contains("mesh"), "{err}");
     let err = EstimateOptions { icp_iterations: 101, ..Default::default() }.validate().unwrap_err();
     assert!(err.to_string().contains("icpIterations"), "{err}");
@@ -295,4 +299,59 @@ fn icp_needs_model_points_and_brings_the_default_models_poses_closer() {
     assert!(near >= 2, "too few objects near enough to test ICP on: {near}");
     assert!(near_after < 0.8 * near_before, "ICP should bring the near poses closer: {near_before} -> {near_after}");
     assert!(pass_after >= pass_before + 2, "passes {pass_before} -> {pass_after}");
+}
+
+/// `segnet_flip` averages SegNet's logits over the frame and its mirror image, so its labels
+/// are exactly mirror-equivariant (640×480: the padding to SegNet's stride is at the bottom
+/// only), which the plain SegNet is not; and on a rendered sample it still finds every object.
+#[test]
+fn segnet_flip_masks_mirror_with_the_frame() {
+    let device = Device::flex();
+    let bytes = std::fs::read(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/default.mfb")).expect("models/default.mfb");
+    let est = Estimator::from_bundle(&Bundle::from_bytes(&bytes).unwrap(), device).unwrap();
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples/synt-000000-000013");
+    let read = |f: &str| std::fs::read(dir.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+    let (k, scale) = parse_intrinsics_json(&String::from_utf8(read("camera.json")).unwrap(), None).unwrap();
+    let rgb = RgbImage::decode(&read("rgb.png")).unwrap();
+    let depth = DepthImage::decode_png(&read("depth.png"), scale.unwrap() as f32 / 1000.0).unwrap();
+    let (w, h) = (rgb.width as usize, rgb.height as usize);
+    assert_eq!((w, h), (640, 480));
+    let mirror_rgb: Vec<u8> = (0..w * h).flat_map(|i| {
+        let (r, c) = (i / w, i % w);
+        let j = r * w + (w - 1 - c);
+        rgb.data[3 * j..3 * j + 3].to_vec()
+    }).collect();
+    let mirror_depth: Vec<f32> = (0..w * h).map(|i| depth.data[(i / w) * w + (w - 1 - i % w)]).collect();
+    let frame = RgbdFrame::new(rgb, depth, k).unwrap();
+    let mirrored = RgbdFrame::new(
+        RgbImage::from_interleaved(w as u32, h as u32, 3, &mirror_rgb).unwrap(),
+        DepthImage::from_metres(w as u32, h as u32, mirror_depth).unwrap(),
+        k,
+    )
+    .unwrap();
+    let labels = |f: &RgbdFrame, flip: bool| {
+        let masks = futures_lite::future::block_on(est.segmenter().unwrap().raw(true).flip(flip).segment(f)).unwrap();
+        let mut out = vec![usize::MAX; w * h];
+        for m in &masks {
+            for (i, &v) in m.mask.data().iter().enumerate() {
+                if v > 0 {
+                    out[i] = m.class;
+                }
+            }
+        }
+        out
+    };
+    let unmirror = |l: &[usize]| -> Vec<usize> { (0..w * h).map(|i| l[(i / w) * w + (w - 1 - i % w)]).collect() };
+    let (a, b) = (labels(&frame, true), unmirror(&labels(&mirrored, true)));
+    assert!(a == b, "flip-averaged labels differ from their mirror on {} pixels", a.iter().zip(&b).filter(|(x, y)| x != y).count());
+    let (p, q) = (labels(&frame, false), unmirror(&labels(&mirrored, false)));
+    let differ = p.iter().zip(&q).filter(|(x, y)| x != y).count();
+    assert!(differ > 0, "the plain SegNet is mirror-equivariant here: the check above proves nothing");
+    // The flip-averaged masks still pose every annotated object of this sample.
+    let options = EstimateOptions { refine_iterations: 0, segnet_flip: true, ..Default::default() };
+    let found = est.estimate_poses_blocking(&frame, &est.segmenter().unwrap().flip(true), &options).unwrap();
+    let gt: serde_json::Value = serde_json::from_str(&String::from_utf8(read("scene_gt.json")).unwrap()).unwrap();
+    for g in gt.as_array().unwrap() {
+        assert!(found.objects.iter().any(|o| serde_json::Value::from(o.obj_id) == g["obj_id"]), "object {} not found", g["obj_id"]);
+    }
 }

@@ -68,6 +68,10 @@ pub struct Estimate {
     pub posenet_pose: QuatPose,
     /// One entry per refiner iteration.
     pub iterations: Vec<RefineStep>,
+    /// The poses of the most confident points, most confident first, each rotated at least
+    /// [`HYPOTHESIS_MIN_ANGLE_DEG`] from those before it (at most [`MAX_HYPOTHESES`]): the
+    /// alternatives that `EstimateOptions::pose_hypotheses` checks against the depth.
+    pub hypotheses: Vec<QuatPose>,
     /// Milliseconds in PoseNet (forward and read-back) and in the refiner iterations.
     pub posenet_ms: f64,
     pub refine_ms: f64,
@@ -219,6 +223,45 @@ fn select_best(
     Ok((best, conf, QuatPose { q: q.map(f64::from), t: t.map(f64::from) }))
 }
 
+/// Most point poses [`Estimate::hypotheses`] keeps.
+pub const MAX_HYPOTHESES: usize = 16;
+/// Least rotation between two of [`Estimate::hypotheses`] (degrees).
+pub const HYPOTHESIS_MIN_ANGLE_DEG: f64 = 10.0;
+
+/// [`Estimate::hypotheses`] of PoseNet's per-point outputs (points with a non-finite or zero
+/// rotation are passed over).
+fn point_hypotheses(rotation: &[f32], translation: &[f32], confidence: &[f32], points: &[f32]) -> Vec<QuatPose> {
+    let mut order: Vec<usize> = (0..confidence.len()).filter(|&i| confidence[i].is_finite()).collect();
+    // Stable: equal confidences keep the point order.
+    order.sort_by(|&a, &b| confidence[b].total_cmp(&confidence[a]));
+    let min_cos = (HYPOTHESIS_MIN_ANGLE_DEG.to_radians() / 2.0).cos();
+    let mut out: Vec<QuatPose> = Vec::new();
+    for i in order {
+        let (Some(r), Some(o), Some(p)) = (rotation.get(4 * i..4 * i + 4), translation.get(3 * i..3 * i + 3), points.get(3 * i..3 * i + 3)) else {
+            continue;
+        };
+        let r: Vec<f64> = r.iter().map(|&v| f64::from(v)).collect();
+        let norm = r.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if !(norm > 0.0) || !norm.is_finite() {
+            continue;
+        }
+        let q = [r[0] / norm, r[1] / norm, r[2] / norm, r[3] / norm];
+        let t = [0, 1, 2].map(|j| f64::from(p[j]) + f64::from(o[j]));
+        if t.iter().any(|v| !v.is_finite()) {
+            continue;
+        }
+        // |<q, q'>| = cos(angle / 2): keep only rotations far enough from every kept one.
+        if out.iter().any(|h| (0..4).map(|j| h.q[j] * q[j]).sum::<f64>().abs() > min_cos) {
+            continue;
+        }
+        out.push(QuatPose { q, t });
+        if out.len() == MAX_HYPOTHESES {
+            break;
+        }
+    }
+    out
+}
+
 /// [`PoseVote::Mean`]: the confidence-weighted mean pose over all points (f64). Negative
 /// confidences count as zero; if none is positive, every point weighs the same.
 fn vote_mean(rotation: &[f32], translation: &[f32], confidence: &[f32], points: &[f32]) -> Result<QuatPose> {
@@ -342,6 +385,7 @@ pub fn estimate_with(
     let translation = read("PoseNet translation", out.translation)?;
     let confidence = read("PoseNet confidence", out.confidence)?;
     let (which_max, conf, mut pose) = stage_pose(vote, &rotation, &translation, &confidence, input)?;
+    let hypotheses = point_hypotheses(&rotation, &translation, &confidence, input.points);
     let posenet_done = crate::clock::now_ms();
     let posenet_pose = pose;
     let mut iterations = Vec::new();
@@ -363,6 +407,7 @@ pub fn estimate_with(
         confidence: conf,
         posenet_pose,
         iterations,
+        hypotheses,
         posenet_ms: posenet_done - start,
         refine_ms: crate::clock::now_ms() - posenet_done,
     })
@@ -392,6 +437,7 @@ pub async fn estimate_async_with(
     let translation = read_async("PoseNet translation", out.translation).await?;
     let confidence = read_async("PoseNet confidence", out.confidence).await?;
     let (which_max, conf, mut pose) = stage_pose(vote, &rotation, &translation, &confidence, input)?;
+    let hypotheses = point_hypotheses(&rotation, &translation, &confidence, input.points);
     let posenet_done = crate::clock::now_ms();
     let posenet_pose = pose;
     let mut iterations = Vec::new();
@@ -413,6 +459,7 @@ pub async fn estimate_async_with(
         confidence: conf,
         posenet_pose,
         iterations,
+        hypotheses,
         posenet_ms: posenet_done - start,
         refine_ms: crate::clock::now_ms() - posenet_done,
     })
@@ -435,6 +482,36 @@ mod tests {
         assert_eq!(best, 0);
         assert_eq!(pose.q, [0.0, 1.0, 0.0, 0.0]);
         assert_eq!(pose.t, [1.0, 2.0, 3.0]);
+    }
+
+    #[test]
+    fn hypotheses_are_the_most_confident_distinct_rotations() {
+        // Five points about the identity: 0°, 5°, 40°, 90° and 45° about z, confidences
+        // 0.9, 0.8, 0.3, 0.6 and 0.5; point 4's rotation is zero (no rotation) and is passed over.
+        let half = |deg: f32| (deg.to_radians() / 2.0).sin_cos();
+        let mut rotation = Vec::new();
+        for deg in [0.0f32, 5.0, 40.0, 90.0] {
+            let (s, c) = half(deg);
+            rotation.extend([c, 0.0, 0.0, s]);
+        }
+        rotation.extend([0.0; 4]);
+        let points: Vec<f32> = (0..5).flat_map(|i| [i as f32, 0.0, 1.0]).collect();
+        let translation: Vec<f32> = (0..5).flat_map(|i| [0.0, 0.01 * i as f32, 0.0]).collect();
+        let confidence = [0.9f32, 0.8, 0.3, 0.6, 0.5];
+        let h = point_hypotheses(&rotation, &translation, &confidence, &points);
+        // 0.9 (0°), then 0.6 (90°), then 0.3 (40°); 5° is within 10° of 0° and dropped.
+        assert_eq!(h.len(), 3);
+        let angle = |q: [f64; 4]| 2.0 * q[3].atan2(q[0]).to_degrees();
+        let angles: Vec<f64> = h.iter().map(|p| angle(p.q)).collect();
+        for (got, want) in angles.iter().zip([0.0, 90.0, 40.0]) {
+            assert!((got - want).abs() < 1e-4, "{angles:?}");
+        }
+        // Each keeps its own point's translation: point + offset.
+        assert!((h[1].t[0] - 3.0).abs() < 1e-6 && (h[1].t[1] - 0.03).abs() < 1e-6 && (h[1].t[2] - 1.0).abs() < 1e-6);
+        // A quaternion and its negation are the same rotation: not a second hypothesis.
+        let (s40, c40) = half(40.0);
+        let same = [c40, 0.0, 0.0, s40, -c40, 0.0, 0.0, -s40];
+        assert_eq!(point_hypotheses(&same, &translation[..6], &[0.9, 0.8], &points[..6]).len(), 1);
     }
 
     #[test]

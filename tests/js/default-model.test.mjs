@@ -30,6 +30,8 @@ async function estimate(frame, create, extra = {}) {
     const masks = { labels: bytes(frame.label), width: frame.width, height: frame.height };
     const intrinsics = { K: frame.K };
     const options = { masks, refineIterations: 2, ...extra };
+    // `masks: 'segnet'`: no masks, the model's SegNet segments the frame.
+    if (options.masks === 'segnet') delete options.masks;
     const t0 = performance.now();
     if (create === null) {
       const r = await MF.estimatePoses(rgb, depth, intrinsics, options);
@@ -90,6 +92,20 @@ if (HAS_DEFAULT) {
     });
     assert.ok(moved.length >= 1, 'ICP moved no pose');
     checkAgainstGroundTruth(t, `${SAMPLES[0].dir} (cpu, ICP)`, icp.objects, sample, bundle);
+  });
+
+  test(`default model with poseHypotheses 8 and icpIterations 30 on ${SAMPLES[0].dir}: every object still passes`, async (t) => {
+    const sample = loadSample(SAMPLES[0].dir);
+    const r = await estimate(sample.frame, { backend: 'cpu' }, { icpIterations: 30, poseHypotheses: 8, poseVote: 'mean' });
+    assert.ok(r.objects.every((o) => o.timings.icpMs > 0), 'icpMs');
+    checkAgainstGroundTruth(t, `${SAMPLES[0].dir} (cpu, ICP, 8 hypotheses)`, r.objects, sample, bundle);
+  });
+
+  test(`default model's SegNet with segnetFlip on ${SAMPLES[0].dir}: every annotated object is found`, async () => {
+    const sample = loadSample(SAMPLES[0].dir);
+    const r = await estimate(sample.frame, { backend: 'cpu' }, { masks: 'segnet', segnetFlip: true });
+    const found = new Set(r.objects.map((o) => o.classId));
+    for (const id of sample.frame.ids) assert.ok(found.has(id), `object ${id} not found`);
   });
 
   test("default model with poseVote 'mean' on every verified sample: other poses, and every object still passes", async (t) => {

@@ -615,7 +615,9 @@ async function runEstimate() {
   // ICP fits the display meshes: a model without them estimates without it.
   const icp = state.bundle?.meshes.size ? Math.max(0, Math.min(100, Math.round(Number($('icp').value) || 0))) : 0;
   const poseVote = $('vote').value === 'most-confident' ? 'most-confident' : 'mean';
-  const options = { refineIterations: refine, icpIterations: icp, poseVote };
+  // Hypotheses are scored against the display meshes too.
+  const poseHypotheses = state.bundle?.meshes.size ? Math.max(1, Math.min(17, Math.round(Number($('hypotheses').value) || 1))) : 1;
+  const options = { refineIterations: refine, icpIterations: icp, poseVote, poseHypotheses, segnetFlip: $('segnet-flip').checked };
   if (labels) options.masks = { labels: labels.data, width: labels.width, height: labels.height };
   $('stage-busy-text').textContent = `Estimating on ${est.backend === 'webgpu' ? 'WebGPU' : 'the CPU'}…`;
   const t0 = performance.now();
