@@ -64,21 +64,8 @@ enum Command {
     /// The main job: the default model on the bundled samples, scored against their ground
     /// truth (without a default model: pre-processing of the LM-O sample).
     Sample {
-        /// Depth-ICP iterations after the networks (0 = off, the paper's pipeline).
-        #[arg(long, default_value_t = 0)]
-        icp: usize,
-        /// How PoseNet's per-point predictions become one pose: `most-confident` (the paper's rule)
-        /// or `mean` (confidence-weighted mean over all points, not part of MaskedFusion).
-        #[arg(long, default_value = "most-confident", value_parser = parse_vote)]
-        vote: crate::pipeline::PoseVote,
-        /// Pose hypotheses told apart by their fit to the depth (1 = off, the paper's pipeline; each
-        /// is polished by the ICP first when `--icp` > 0). Not part of MaskedFusion.
-        #[arg(long, default_value_t = 1)]
-        hypotheses: usize,
-        /// SegNet masks: SegNet also sees the frame mirrored and averages its logits over both
-        /// (test-time augmentation, twice the segmentation work).
-        #[arg(long)]
-        segnet_flip: bool,
+        #[command(flatten)]
+        pose: PoseArgs,
     },
     /// Write a model bundle with freshly initialised (untrained) networks for the objects of a
     /// BOP models folder (`models_info.json`, optional `names.json`, `obj_NNNNNN.ply` in mm):
@@ -198,23 +185,10 @@ struct EvalArgs {
     objects: Option<PathBuf>,
     #[arg(long, default_value_t = 2)]
     refine: usize,
-    /// Depth-ICP iterations after the networks (0 = off, the paper's pipeline).
-    #[arg(long, default_value_t = 0)]
-    icp: usize,
-    /// How PoseNet's per-point predictions become one pose: `most-confident` (the paper's rule)
-    /// or `mean` (confidence-weighted mean over all points, not part of MaskedFusion).
-    #[arg(long, default_value = "most-confident", value_parser = parse_vote)]
-    vote: crate::pipeline::PoseVote,
-    /// Pose hypotheses told apart by their fit to the depth (1 = off, the paper's pipeline; each
-    /// is polished by the ICP first when `--icp` > 0). Not part of MaskedFusion.
-    #[arg(long, default_value_t = 1)]
-    hypotheses: usize,
+    #[command(flatten)]
+    pose: PoseArgs,
     #[arg(long)]
     max_frames: Option<usize>,
-    /// `--masks pipeline`: SegNet also sees each frame mirrored and averages its logits over
-    /// both (test-time augmentation, twice the segmentation work).
-    #[arg(long)]
-    segnet_flip: bool,
     #[arg(long)]
     json: Option<PathBuf>,
     #[arg(long)]
@@ -236,14 +210,7 @@ fn eval_command(a: &EvalArgs) -> Result<serde_json::Value> {
     let estimator = crate::pipeline::Estimator::from_bundle(&bundle, burn::prelude::Device::flex())?;
     let options = EvalOptions {
         masks,
-        estimate: crate::pipeline::EstimateOptions {
-            refine_iterations: a.refine,
-            icp_iterations: a.icp,
-            pose_vote: a.vote,
-            pose_hypotheses: a.hypotheses,
-            segnet_flip: a.segnet_flip,
-            ..Default::default()
-        },
+        estimate: a.pose.options(a.refine),
         max_frames: a.max_frames,
         ..Default::default()
     };
@@ -633,7 +600,7 @@ fn run() -> Result<()> {
             std::fs::write(&out, &bytes).map_err(|e| Error::Io(format!("{}: {e}", out.display())))?;
             json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "calibration": calibration })
         }
-        Command::Sample { icp, vote, hypotheses, segnet_flip } => sample_command(icp, vote, hypotheses, segnet_flip)?,
+        Command::Sample { pose } => sample_command(&pose)?,
     };
     // A closed pipe (`| head`) is not an error worth a panic.
     let _ = std::io::Write::write_all(&mut std::io::stdout(), format!("{}\n", serde_json::to_string_pretty(&out).unwrap_or_default()).as_bytes());
@@ -644,8 +611,8 @@ fn run() -> Result<()> {
 /// (`samples/index.json`), each pose scored against the sample's ground truth (ADD, ADD-S for
 /// symmetric objects, pass = below 10 % of the diameter); without one, `preprocess` on
 /// `samples/lmo-000003` with its ground truth.
-fn sample_command(icp: usize, vote: crate::pipeline::PoseVote, hypotheses: usize, segnet_flip: bool) -> Result<serde_json::Value> {
-    use crate::pipeline::{EstimateOptions, Estimator, ObjectMask, ProvidedMasks};
+fn sample_command(pose: &PoseArgs) -> Result<serde_json::Value> {
+    use crate::pipeline::{Estimator, ObjectMask, ProvidedMasks};
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples");
     let Some(model) = default_model() else {
         let dir = root.join("lmo-000003");
@@ -675,7 +642,7 @@ fn sample_command(icp: usize, vote: crate::pipeline::PoseVote, hypotheses: usize
     for entry in index.as_array().into_iter().flatten() {
         let dir = root.join(entry["dir"].as_str().unwrap_or_default());
         let frame = load_frame(&dir.join("rgb.png"), &dir.join("depth.png"), &dir.join("camera.json"), None)?;
-        let options = EstimateOptions { icp_iterations: icp, pose_vote: vote, pose_hypotheses: hypotheses, segnet_flip, ..Default::default() };
+        let options = pose.options(crate::pipeline::EstimateOptions::default().refine_iterations);
         let result = if entry["masks"].as_bool() == Some(true) {
             let (w, h) = (frame.width() as usize, frame.height() as usize);
             let labels = load_labels(&dir.join("label.png"), w, h)?;
@@ -971,6 +938,16 @@ struct EstimateArgs {
     /// Refiner iterations (0 = off).
     #[arg(long, default_value_t = 2)]
     refine: usize,
+    #[command(flatten)]
+    pose: PoseArgs,
+    /// Write the RGB with the posed models' outlines drawn over it.
+    #[arg(long)]
+    overlay: Option<PathBuf>,
+}
+
+/// The estimate options beyond the paper's pipeline, shared by `sample`, `eval` and `estimate`.
+#[derive(clap::Args)]
+struct PoseArgs {
     /// Depth-ICP iterations after the networks (0 = off, the paper's pipeline).
     #[arg(long, default_value_t = 0)]
     icp: usize,
@@ -986,9 +963,19 @@ struct EstimateArgs {
     /// (test-time augmentation, twice the segmentation work).
     #[arg(long)]
     segnet_flip: bool,
-    /// Write the RGB with the posed models' outlines drawn over it.
-    #[arg(long)]
-    overlay: Option<PathBuf>,
+}
+
+impl PoseArgs {
+    fn options(&self, refine_iterations: usize) -> crate::pipeline::EstimateOptions {
+        crate::pipeline::EstimateOptions {
+            refine_iterations,
+            icp_iterations: self.icp,
+            pose_vote: self.vote,
+            pose_hypotheses: self.hypotheses,
+            segnet_flip: self.segnet_flip,
+            ..Default::default()
+        }
+    }
 }
 
 /// `--vote`'s value, spelled as in the SDK's `poseVote`.
@@ -1010,7 +997,7 @@ fn default_model() -> Option<&'static [u8]> {
 }
 
 fn estimate_command(a: &EstimateArgs) -> Result<serde_json::Value> {
-    use crate::pipeline::{EstimateOptions, Estimator, ObjectMask, ProvidedMasks};
+    use crate::pipeline::{Estimator, ObjectMask, ProvidedMasks};
     let bytes = match &a.model {
         Some(p) => read(p)?,
         None => default_model()
@@ -1020,14 +1007,7 @@ fn estimate_command(a: &EstimateArgs) -> Result<serde_json::Value> {
     let bundle = crate::bundle::Bundle::from_bytes(&bytes)?;
     let frame = load_frame(&a.rgb, &a.depth, &a.intrinsics, a.depth_scale)?;
     let estimator = Estimator::from_bundle(&bundle, burn::prelude::Device::flex())?;
-    let options = EstimateOptions {
-        refine_iterations: a.refine,
-        icp_iterations: a.icp,
-        pose_vote: a.vote,
-        pose_hypotheses: a.hypotheses,
-        segnet_flip: a.segnet_flip,
-        ..Default::default()
-    };
+    let options = a.pose.options(a.refine);
     let result = match &a.masks {
         Some(p) => {
             let (w, h) = (frame.width() as usize, frame.height() as usize);

@@ -114,6 +114,8 @@ describe('demo page', () => {
       assert.equal(await page.$eval('#progress-fill', (e) => e.style.width), '100%');
       assert.deepEqual(snap.meshes, IDS, 'the display meshes came out of the bundle');
       await page.fill('#icp', '10'); // depth ICP on: the bundle's meshes are its model points
+      await page.fill('#hypotheses', '3'); // and pose hypotheses, scored against the same meshes
+      await page.check('#segnet-flip');
       await loadSample(page);
       await page.waitForFunction(() => document.querySelectorAll('#objects .object-item').length === 8, null, { timeout: 600_000 });
       assert.deepEqual(await listedObjects(page), EXPECTED_OBJECTS);
