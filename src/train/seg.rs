@@ -45,6 +45,9 @@ pub struct SegTrainConfig {
     /// (SegNet's median frequency balancing at γ = 1; 0 = plain cross-entropy). Without it a
     /// small SegNet settles on "all background" (objects cover ~5 % of the pixels).
     pub class_balance: f32,
+    /// Probability that a training image is mirrored left to right (with its labels) before the
+    /// rest of the augmentation; 0 = never (the default).
+    pub mirror: f32,
 }
 
 impl Default for SegTrainConfig {
@@ -62,8 +65,20 @@ impl Default for SegTrainConfig {
             checkpoint_every: 25,
             augment: Augment { noise_trans: 0.0, ..Augment::default() },
             class_balance: 0.5,
+            mirror: 0.0,
         }
     }
+}
+
+/// `data` (row-major `w × h`, `channels` bytes per pixel) mirrored left to right.
+fn mirrored(data: &[u8], w: usize, h: usize, channels: usize) -> Vec<u8> {
+    let mut out = Vec::with_capacity(data.len());
+    for row in data.chunks_exact(w * channels).take(h) {
+        for px in row.chunks_exact(channels).rev() {
+            out.extend_from_slice(px);
+        }
+    }
+    out
 }
 
 /// Mean cross-entropy of `logits [b, L, h, w]` against `labels` (`b·h·w` class indices, image
@@ -187,6 +202,9 @@ impl InferenceStep for SegNet {
 
 pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Result<TrainState> {
     config.lr_schedule.validate_with(config.lr)?;
+    if !(0.0..=1.0).contains(&config.mirror) {
+        return Err(Error::InvalidArgument(format!("mirror must be a probability in 0..=1, got {}", config.mirror)));
+    }
     let mut run = super::RunFolder::open(out, config, &config.init, "segnet.bpk", SEGNET, "epoch,step,loss,pixel_error,lr,seconds")?;
     let header = run.header.clone();
     let factor = header.segmentation_downscale.max(1);
@@ -229,11 +247,17 @@ pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Resu
                 let (w, h) = (sample.rgb.width as usize, sample.rgb.height as usize);
                 if (lw as usize, lh as usize) == (w, h) {
                     let labels: Vec<u8> = raw.iter().map(|&v| if v < 256 { lut[v as usize] } else { 0 }).collect();
+                    let mirror = config.mirror > 0.0 && rng.next_f64() < f64::from(config.mirror);
+                    let (rgb_in, labels) = if mirror {
+                        (mirrored(&sample.rgb.data, w, h, 3), mirrored(&labels, w, h, 1))
+                    } else {
+                        (sample.rgb.data.clone(), labels)
+                    };
                     // Jitter at the network's resolution (factor² fewer pixels: the full-size jitter
                     // was a sixth of a step). Colour changes are per-pixel affine, so the order
                     // barely matters; Gaussian noise averaged by the f×f box filter has σ/f, so
                     // that is what is added after it.
-                    let (mut rgb, labels, pw, ph) = segnet_input(&sample.rgb.data, &labels, w, h, factor);
+                    let (mut rgb, labels, pw, ph) = segnet_input(&rgb_in, &labels, w, h, factor);
                     let augment = Augment { pixel_noise: config.augment.pixel_noise / factor as f32, ..config.augment };
                     jitter_colours(&mut rgb, &augment, &mut rng);
                     let planes = normalize_rgb(&rgb, pw * ph).ok_or_else(|| Error::SizeMismatch("image".into()))?;
@@ -295,5 +319,27 @@ mod tests {
         let a = cross_entropy(logits.clone(), &l).into_data().try_to_vec::<f32>().unwrap()[0];
         let b = weighted_cross_entropy(logits, &l, &[2.0; 10]).into_data().try_to_vec::<f32>().unwrap()[0];
         assert!((a - b).abs() < 1e-6, "{a} vs {b}");
+    }
+
+    #[test]
+    fn mirroring_reverses_each_row_and_keeps_pixels_whole() {
+        // 3 × 2 RGB: pixel (r, c) = [10r + c, 100 + c, 200 + r].
+        let rgb: Vec<u8> = (0..2u8).flat_map(|r| (0..3u8).flat_map(move |c| [10 * r + c, 100 + c, 200 + r])).collect();
+        let m = mirrored(&rgb, 3, 2, 3);
+        assert_eq!(&m[..9], &[2, 102, 200, 1, 101, 200, 0, 100, 200]);
+        assert_eq!(&m[9..], &[12, 102, 201, 11, 101, 201, 10, 100, 201]);
+        assert_eq!(mirrored(&m, 3, 2, 3), rgb);
+        assert_eq!(mirrored(&[1, 2, 3, 4, 5, 6], 3, 2, 1), vec![3, 2, 1, 6, 5, 4]);
+    }
+
+    #[test]
+    fn mirror_probability_outside_0_to_1_is_refused() {
+        for bad in [-0.1f32, 1.5, f32::NAN] {
+            let config = SegTrainConfig { mirror: bad, ..SegTrainConfig::default() };
+            let dir = std::env::temp_dir().join(format!("mf-seg-mirror-{}", std::process::id()));
+            let err = train_segnet(&config, &dir, false).unwrap_err();
+            assert!(matches!(err, Error::InvalidArgument(_)) && err.to_string().contains("mirror"), "{err}");
+            assert!(!dir.exists(), "refused before the run folder is made");
+        }
     }
 }
