@@ -654,7 +654,7 @@ fn sample_command(pose: &PoseArgs) -> Result<serde_json::Value> {
             }
             estimator.estimate_poses_blocking(&frame, &ProvidedMasks(masks), &options)?
         } else {
-            estimator.estimate_poses_blocking(&frame, &estimator.segmenter()?.flip(options.segnet_flip), &options)?
+            estimator.estimate_poses_blocking(&frame, &estimator.segmenter_for(&options)?, &options)?
         };
         let gt = parse(&dir.join("scene_gt.json"))?;
         let mut objects = Vec::new();
@@ -1020,7 +1020,7 @@ fn estimate_command(a: &EstimateArgs) -> Result<serde_json::Value> {
             }
             estimator.estimate_poses_blocking(&frame, &ProvidedMasks(masks), &options)?
         }
-        None => estimator.estimate_poses_blocking(&frame, &estimator.segmenter()?.flip(options.segnet_flip), &options)?,
+        None => estimator.estimate_poses_blocking(&frame, &estimator.segmenter_for(&options)?, &options)?,
     };
     if let Some(p) = &a.overlay {
         overlay(&frame, &bundle, &result, p)?;

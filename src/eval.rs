@@ -349,7 +349,7 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
                 MaskSource::Pipeline => {
                     // Segment once, score the masks, then pose them (the same as the pipeline
                     // with its SegNet stage).
-                    let seg = estimator.segmenter()?.flip(options.estimate.segnet_flip);
+                    let seg = estimator.segmenter_for(&options.estimate)?;
                     let t0 = crate::clock::now_ms();
                     let masks = futures_lite::future::block_on(crate::pipeline::Segmenter::segment(&seg, &frame))?;
                     let segmentation_ms = crate::clock::now_ms() - t0;

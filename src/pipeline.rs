@@ -275,6 +275,12 @@ impl Estimator {
         }
     }
 
+    /// [`Self::segmenter`] set up as `options` ask (`segnet_flip`): the segmentation stage of
+    /// [`Self::estimate_poses`] when the caller brings no masks.
+    pub fn segmenter_for(&self, options: &EstimateOptions) -> Result<SegNetSegmenter<'_>> {
+        Ok(self.segmenter()?.flip(options.segnet_flip))
+    }
+
     /// Estimates the poses of every object `segmenter` finds in `frame`.
     pub async fn estimate_poses<S: Segmenter>(&self, frame: &RgbdFrame, segmenter: &S, options: &EstimateOptions) -> Result<FrameResult> {
         Scoped::new(self.convs.clone(), self.estimate_poses_unscoped(frame, segmenter, options)).await
@@ -393,7 +399,10 @@ impl Estimator {
                 let depth = DepthView { depth: &crop.depth, width: cw, height: ch, k: &crop_k };
                 let score = |p: &Pose| depth_fit(tree, &observed, &depth, p, class.diameter);
                 let mut best = score(&pose);
-                let points = est.hypotheses.iter().map(|h| Pose { rotation: quaternion_matrix(h.q), translation: h.t });
+                // Under the paper's rule without refinement the first hypothesis is the voted
+                // pose itself: skip it rather than polish and score it twice.
+                let repeat = usize::from(options.pose_vote == PoseVote::MostConfident && est.iterations.is_empty());
+                let points = est.hypotheses.iter().skip(repeat).map(|h| Pose { rotation: quaternion_matrix(h.q), translation: h.t });
                 for start in points.take(options.pose_hypotheses - 1) {
                     let candidate = polish(start);
                     let s = score(&candidate);

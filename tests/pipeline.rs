@@ -349,7 +349,7 @@ fn segnet_flip_masks_mirror_with_the_frame() {
     assert!(differ > 0, "the plain SegNet is mirror-equivariant here: the check above proves nothing");
     // The flip-averaged masks still pose every annotated object of this sample.
     let options = EstimateOptions { refine_iterations: 0, segnet_flip: true, ..Default::default() };
-    let found = est.estimate_poses_blocking(&frame, &est.segmenter().unwrap().flip(true), &options).unwrap();
+    let found = est.estimate_poses_blocking(&frame, &est.segmenter_for(&options).unwrap(), &options).unwrap();
     let gt: serde_json::Value = serde_json::from_str(&String::from_utf8(read("scene_gt.json")).unwrap()).unwrap();
     for g in gt.as_array().unwrap() {
         assert!(found.objects.iter().any(|o| serde_json::Value::from(o.obj_id) == g["obj_id"]), "object {} not found", g["obj_id"]);

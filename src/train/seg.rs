@@ -249,9 +249,9 @@ pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Resu
                     let labels: Vec<u8> = raw.iter().map(|&v| if v < 256 { lut[v as usize] } else { 0 }).collect();
                     let mirror = config.mirror > 0.0 && rng.next_f64() < f64::from(config.mirror);
                     let (rgb_in, labels) = if mirror {
-                        (mirrored(&sample.rgb.data, w, h, 3), mirrored(&labels, w, h, 1))
+                        (std::borrow::Cow::Owned(mirrored(&sample.rgb.data, w, h, 3)), mirrored(&labels, w, h, 1))
                     } else {
-                        (sample.rgb.data.clone(), labels)
+                        (std::borrow::Cow::Borrowed(&sample.rgb.data[..]), labels)
                     };
                     // Jitter at the network's resolution (factor² fewer pixels: the full-size jitter
                     // was a sixth of a step). Colour changes are per-pixel affine, so the order

@@ -424,7 +424,7 @@ async fn run(
         if !masks.is_empty() {
             return Err(Error::InvalidMask("masks were given without their classes".into()));
         }
-        let seg = est.segmenter()?.flip(options.segnet_flip);
+        let seg = est.segmenter_for(options)?;
         return est.estimate_poses(frame, &seg, options).await;
     }
     // Checked: on wasm32 a hostile class count could wrap the product and pass the comparison.
