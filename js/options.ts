@@ -16,9 +16,10 @@ export interface WasmOptions {
   poseVote?: PoseVote;
   poseHypotheses?: number;
   segnetFlip?: boolean;
+  segnetBlobs?: boolean;
 }
 
-const KNOWN_KEYS: ReadonlySet<string> = new Set(['refineIterations', 'classes', 'masks', 'minPixels', 'seed', 'icpIterations', 'poseVote', 'poseHypotheses', 'segnetFlip']);
+const KNOWN_KEYS: ReadonlySet<string> = new Set(['refineIterations', 'classes', 'masks', 'minPixels', 'seed', 'icpIterations', 'poseVote', 'poseHypotheses', 'segnetFlip', 'segnetBlobs']);
 const POSE_VOTES: ReadonlySet<string> = new Set<PoseVote>(['most-confident', 'mean']);
 const MAX_REFINE_ITERATIONS = 32;
 const MAX_ICP_ITERATIONS = 100;
@@ -36,7 +37,7 @@ export function readOptions(options: EstimateOptions | undefined): { wasm: WasmO
     if (!KNOWN_KEYS.has(key)) fail('INVALID_ARGUMENT', `unknown option '${key}' (known: ${[...KNOWN_KEYS].join(', ')})`);
   }
   const wasm: WasmOptions = {};
-  const { refineIterations, classes, minPixels, seed, icpIterations, poseVote, poseHypotheses, segnetFlip } = options;
+  const { refineIterations, classes, minPixels, seed, icpIterations, poseVote, poseHypotheses, segnetFlip, segnetBlobs } = options;
   if (refineIterations !== undefined) {
     if (!isCount(refineIterations) || refineIterations > MAX_REFINE_ITERATIONS) {
       fail('INVALID_ARGUMENT', `refineIterations must be an integer in 0..=${MAX_REFINE_ITERATIONS} (got ${String(refineIterations)})`);
@@ -78,6 +79,10 @@ export function readOptions(options: EstimateOptions | undefined): { wasm: WasmO
   if (segnetFlip !== undefined) {
     if (typeof segnetFlip !== 'boolean') fail('INVALID_ARGUMENT', `segnetFlip must be true or false (got ${JSON.stringify(segnetFlip) ?? String(segnetFlip)})`);
     wasm.segnetFlip = segnetFlip;
+  }
+  if (segnetBlobs !== undefined) {
+    if (typeof segnetBlobs !== 'boolean') fail('INVALID_ARGUMENT', `segnetBlobs must be true or false (got ${JSON.stringify(segnetBlobs) ?? String(segnetBlobs)})`);
+    wasm.segnetBlobs = segnetBlobs;
   }
   return { wasm, masks: options.masks };
 }

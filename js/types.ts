@@ -251,6 +251,17 @@ export interface EstimateOptions {
    * no effect when you supply `masks`.
    */
   segnetFlip?: boolean;
+  /**
+   * Not part of MaskedFusion. SegNet's labelled pixels are grouped into blobs that touch in
+   * the image and in depth; when a blob holds several classes and is no larger than its main
+   * class's object, each of those classes is posed on the whole blob (with the depth ICP) and
+   * the one whose model best fits the blob's depth gets the blob's pixels that its model
+   * explains: the pieces of one object that a small SegNet split between look-alike classes
+   * become one mask again. The other classes keep their own masks. Needs the model's meshes
+   * (`INVALID_ARGUMENT` otherwise; the default model has them); one PoseNet pass and ICP more
+   * per candidate of each mixed blob. Default false; no effect when you supply `masks`.
+   */
+  segnetBlobs?: boolean;
 }
 
 /** One object class of the loaded model. */

@@ -963,6 +963,11 @@ struct PoseArgs {
     /// (test-time augmentation, twice the segmentation work).
     #[arg(long)]
     segnet_flip: bool,
+    /// SegNet masks: each depth-connected blob of labelled pixels no larger than an object gets
+    /// one class, the qualifying class whose posed model best fits its depth. Not part of
+    /// MaskedFusion.
+    #[arg(long)]
+    segnet_blobs: bool,
 }
 
 impl PoseArgs {
@@ -973,6 +978,7 @@ impl PoseArgs {
             pose_vote: self.vote,
             pose_hypotheses: self.hypotheses,
             segnet_flip: self.segnet_flip,
+            segnet_blobs: self.segnet_blobs,
             ..Default::default()
         }
     }

@@ -79,6 +79,22 @@ pub struct Report {
     /// masks, SegNet's false detections (a class the frame does not show); 0 with annotated masks.
     #[serde(default)]
     pub false_positives: usize,
+    /// With the pipeline's masks: where each class's annotated pixels went; `None` with
+    /// annotated masks.
+    #[serde(default)]
+    pub seg_confusion: Option<SegConfusion>,
+}
+
+/// Pixel confusion of the segmenter's final masks (after its clean-up) over an evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SegConfusion {
+    /// The model's class names (n).
+    pub classes: Vec<String>,
+    /// (n + 1) × (n + 1) pixel counts. Row `c` < n: the pixels of class `c`'s evaluated annotated
+    /// visible masks; row n: the pixels of no annotated object (background). Column `k` < n: in
+    /// the segmenter's mask of class `k` (where masks overlap, as with `segnet_blobs`, the first
+    /// such class in the model's order); column n: in no mask.
+    pub pixels: Vec<Vec<u64>>,
 }
 
 /// One evaluated object instance.
@@ -323,6 +339,7 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
     let mut frames = 0usize;
     let mut instances = Vec::new();
     let mut false_positives = 0usize;
+    let mut confusion = Vec::new();
     let mut cache = None;
     for f in dataset.frames()? {
         if options.max_frames.is_some_and(|m| frames >= m) {
@@ -364,6 +381,9 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
                         let predicted = masks.iter().find(|m| m.class == *c).map(|m| &m.mask);
                         per[*c].iou.push(mask_iou(predicted, &truth));
                     }
+                    let truth: Vec<(usize, &crate::preprocess::Mask)> = wanted.iter().map(|(c, o)| (*c, &o.mask)).collect();
+                    let annotated: Vec<&crate::preprocess::Mask> = sample.objects.iter().map(|o| &o.mask).collect();
+                    add_confusion(&mut confusion, classes.len(), &truth, &annotated, &masks);
                     let mut r = estimator.estimate_poses_blocking(&frame, &ProvidedMasks(masks), &options.estimate)?;
                     r.segmentation_ms = segmentation_ms;
                     r.total_ms += segmentation_ms;
@@ -447,7 +467,61 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
         curve_mm,
         instances,
         false_positives,
+        seg_confusion: (!confusion.is_empty()).then(|| SegConfusion { classes: classes.iter().map(|c| c.name.clone()).collect(), pixels: confusion }),
     })
+}
+
+/// Adds one frame to `confusion` ((n + 1) × (n + 1), made on first use; see
+/// [`Report::seg_confusion`]): `truth` are the evaluated instances' (class, visible mask),
+/// `annotated` every annotated mask of the frame (its pixels are not background even when the
+/// instance is not evaluated), `predicted` the segmenter's masks. Pixels of an annotated but not
+/// evaluated instance count nowhere; where two evaluated instances overlap the first wins.
+fn add_confusion(
+    confusion: &mut Vec<Vec<u64>>,
+    n: usize,
+    truth: &[(usize, &crate::preprocess::Mask)],
+    annotated: &[&crate::preprocess::Mask],
+    predicted: &[ObjectMask],
+) {
+    if confusion.is_empty() {
+        *confusion = vec![vec![0; n + 1]; n + 1];
+    }
+    let Some(len) = truth.first().map(|(_, m)| m.data().len()).or_else(|| annotated.first().map(|m| m.data().len())) else {
+        return;
+    };
+    let on = |m: &crate::preprocess::Mask, i: usize| m.data().get(i).is_some_and(|&v| v != 0);
+    for i in 0..len {
+        let row = match truth.iter().find(|(_, m)| on(m, i)) {
+            Some(&(c, _)) if c < n => c,
+            Some(_) => continue,
+            None if annotated.iter().any(|m| on(m, i)) => continue,
+            None => n,
+        };
+        let col = predicted.iter().find(|p| p.class < n && on(&p.mask, i)).map_or(n, |p| p.class);
+        confusion[row][col] += 1;
+    }
+}
+
+impl SegConfusion {
+    /// The matrix as a Markdown table, each row in per cent of its pixels.
+    pub fn markdown(&self) -> String {
+        let mut s = String::from("\nSegmentation confusion (share of each row's annotated pixels in each class's final mask):\n\n| annotated \\ mask |");
+        for name in &self.classes {
+            s += &format!(" {name} |");
+        }
+        s += " none | pixels |\n|---|";
+        s += &"---:|".repeat(self.classes.len() + 2);
+        s += "\n";
+        for (r, row) in self.pixels.iter().enumerate() {
+            let total: u64 = row.iter().sum();
+            s += &format!("| {} |", self.classes.get(r).map_or("background", String::as_str));
+            for &v in row {
+                s += &if total == 0 { " – |".to_string() } else { format!(" {:.1} |", 100.0 * v as f64 / total as f64) };
+            }
+            s += &format!(" {total} |\n");
+        }
+        s
+    }
 }
 
 /// IoU of `predicted` (none = empty) with the union of `truth` (all of the frame's size).
@@ -493,6 +567,9 @@ impl Report {
         }
         if self.masks == MaskSource::Pipeline {
             s += &format!("\nFalse detections (poses of classes not in their frame): {} in {} frames.\n", self.false_positives, self.frames);
+        }
+        if let Some(c) = &self.seg_confusion {
+            s += &c.markdown();
         }
         s += "\nMean time per frame: ";
         s += &self.ms.iter().map(|(k, v)| format!("{k} {v:.0} ms")).collect::<Vec<_>>().join(", ");
@@ -569,9 +646,32 @@ mod tests {
         assert!((r.mean_err_m - (0.053 / 3.0)).abs() < 1e-12);
         // AUC: same as the metric on the raw distances (∞ = failure).
         assert!((r.auc_adds - metrics::vocap_auc(&[0.0, 0.01, f64::INFINITY, 0.03], 0.1)).abs() < 1e-12);
-        let report = Report { dataset: "d".into(), masks: MaskSource::Gt, frames: 1, objects: vec![r.clone()], overall: r, ms: BTreeMap::new(), curve_mm: vec![0.0; 101], instances: vec![], false_positives: 0 };
+        let report = Report { dataset: "d".into(), masks: MaskSource::Gt, frames: 1, objects: vec![r.clone()], overall: r, ms: BTreeMap::new(), curve_mm: vec![0.0; 101], instances: vec![], false_positives: 0, seg_confusion: None };
         assert!(report.markdown().contains("| x | 4 | 50.0 % |"));
         assert!(report.markdown().contains("| 17.7 | 4.0 | 7.0 | 1 |"), "{}", report.markdown());
+    }
+
+    #[test]
+    fn confusion_counts_each_pixel_once_by_annotation_and_mask() {
+        use crate::preprocess::Mask;
+        let m = |v: &[u8]| Mask::new(6, 1, v.to_vec()).unwrap();
+        // Pixels: 0–1 class 0, 2 class 1, 3 an annotated instance not evaluated, 4–5 background.
+        let (t0, t1, skipped) = (m(&[1, 1, 0, 0, 0, 0]), m(&[0, 0, 1, 0, 0, 0]), m(&[0, 0, 0, 1, 0, 0]));
+        // Class 0's mask covers pixel 0 and class 1's pixel 2 and background pixel 4; class 1's
+        // covers pixel 1 and the skipped pixel 3.
+        let predicted = vec![
+            ObjectMask { class: 0, mask: m(&[9, 0, 9, 0, 9, 0]) },
+            ObjectMask { class: 1, mask: m(&[0, 9, 0, 9, 0, 0]) },
+        ];
+        let mut conf = Vec::new();
+        add_confusion(&mut conf, 2, &[(0, &t0), (1, &t1)], &[&t0, &t1, &skipped], &predicted);
+        assert_eq!(conf, vec![vec![1, 1, 0], vec![1, 0, 0], vec![1, 0, 1]]);
+        // A second frame adds up; no prediction at all puts everything in the last column.
+        add_confusion(&mut conf, 2, &[(0, &t0)], &[&t0], &[]);
+        assert_eq!(conf, vec![vec![1, 1, 2], vec![1, 0, 0], vec![1, 0, 5]]);
+        let table = SegConfusion { classes: vec!["ape".into(), "can".into()], pixels: conf }.markdown();
+        assert!(table.contains("| ape | 25.0 | 25.0 | 50.0 | 4 |"), "{table}");
+        assert!(table.contains("| background | 16.7 | 0.0 | 83.3 | 6 |"), "{table}");
     }
 
     #[test]

@@ -86,6 +86,12 @@ pub struct EstimateOptions {
     /// passes (test-time augmentation; twice the segmentation time). For the SegNet stage only:
     /// callers that build the segmenter themselves pass it to [`SegNetSegmenter::flip`].
     pub segnet_flip: bool,
+    /// SegNet's labels are also grouped into depth-connected blobs; in a blob no larger than an
+    /// object that SegNet split between classes (or hesitated over), each likely class is posed
+    /// and the one whose posed model best explains the blob's depth gains the pixels its model
+    /// explains ([`SegNetSegmenter::blobs`]). Needs the bundle's meshes. For the SegNet stage
+    /// only. Not part of MaskedFusion.
+    pub segnet_blobs: bool,
 }
 
 impl Default for EstimateOptions {
@@ -99,6 +105,7 @@ impl Default for EstimateOptions {
             pose_vote: PoseVote::MostConfident,
             pose_hypotheses: 1,
             segnet_flip: false,
+            segnet_blobs: false,
         }
     }
 }
@@ -270,7 +277,7 @@ impl Estimator {
     /// This estimator's SegNet as a [`Segmenter`].
     pub fn segmenter(&self) -> Result<SegNetSegmenter<'_>> {
         match &self.segnet {
-            Some(segnet) => Ok(SegNetSegmenter { estimator: self, segnet, raw: false, flip: false }),
+            Some(segnet) => Ok(SegNetSegmenter { estimator: self, segnet, raw: false, flip: false, blobs: None }),
             None => Err(Error::InvalidArgument("this model has no SegNet: supply masks".into())),
         }
     }
@@ -278,7 +285,7 @@ impl Estimator {
     /// [`Self::segmenter`] set up as `options` ask (`segnet_flip`): the segmentation stage of
     /// [`Self::estimate_poses`] when the caller brings no masks.
     pub fn segmenter_for(&self, options: &EstimateOptions) -> Result<SegNetSegmenter<'_>> {
-        Ok(self.segmenter()?.flip(options.segnet_flip))
+        Ok(self.segmenter()?.flip(options.segnet_flip).blobs(options.segnet_blobs.then(|| options.clone())))
     }
 
     /// Estimates the poses of every object `segmenter` finds in `frame`.
@@ -522,6 +529,7 @@ pub struct SegNetSegmenter<'a> {
     segnet: &'a SegNet,
     raw: bool,
     flip: bool,
+    blobs: Option<EstimateOptions>,
 }
 
 impl SegNetSegmenter<'_> {
@@ -537,6 +545,187 @@ impl SegNetSegmenter<'_> {
     pub fn flip(mut self, flip: bool) -> Self {
         self.flip = flip;
         self
+    }
+
+    /// `Some(options)`: SegNet's labelled pixels are also grouped into depth-connected blobs
+    /// ([`preprocess::depth_blobs`]), and a blob that holds several classes can be one object.
+    /// Its candidates are the classes whose mean SegNet probability over the blob is
+    /// [`BLOB_MIN_SHARE`] or more and whose diameter is no smaller than the blob's robust extent
+    /// ([`preprocess::blob_extent`]), at most [`BLOB_MAX_CANDIDATES`] of the most probable; the
+    /// class with most pixels must be one of them (else the blob is larger than its main object
+    /// and is left alone). A blob of one class is looked at when another class's mean
+    /// probability also reaches [`BLOB_MIN_SHARE`]. Each candidate is posed on the whole blob with `options` (the ICP at
+    /// least [`BLOB_ICP_ITERATIONS`] iterations) and the one whose posed model best explains the
+    /// blob's points wins: the share within [`BLOB_FIT_M`] of the model's surface, less the share
+    /// of model points in front of the observed surface by more than that (as [`depth_fit`], at
+    /// one distance for every class, so that larger models are not favoured). Its mask gains
+    /// the other classes' pixels of the blob that its posed model explains (at least
+    /// [`BLOB_EXPLAINED`] of each class's points there): the fragments of one object that SegNet
+    /// split between look-alike classes join, another object that touches it does not. The other
+    /// classes keep their own masks, so a wrong choice costs no detection. Blobs under
+    /// [`BLOB_MIN_PIXELS`] change nothing. Needs the bundle's meshes. Ignored with
+    /// [`Self::raw`]. Not part of MaskedFusion.
+    pub fn blobs(mut self, options: Option<EstimateOptions>) -> Self {
+        self.blobs = options;
+        self
+    }
+
+    /// The pixels each blob's winning class gains (see [`Self::blobs`]), from `labels` (SegNet's
+    /// label values at the frame's size): (class index, pixel indices).
+    async fn regroup(&self, frame: &RgbdFrame, labels: &[i64], scores: &LabelScores, options: &EstimateOptions) -> Result<Vec<(usize, Vec<usize>)>> {
+        let (w, h) = (frame.width() as usize, frame.height() as usize);
+        let classes = &self.estimator.classes;
+        let mut trees = Vec::with_capacity(classes.len());
+        for (c, tree) in classes.iter().zip(&self.estimator.icp_models) {
+            trees.push(tree.as_ref().ok_or_else(|| {
+                Error::InvalidArgument(format!("segnetBlobs needs the model points of {}: the bundle has no mesh of it", c.name))
+            })?);
+        }
+        let owner: Vec<Option<usize>> = labels.iter().map(|&l| classes.iter().position(|c| c.label as i64 == l)).collect();
+        let foreground: Vec<bool> = owner.iter().map(Option::is_some).collect();
+        let depth = &frame.depth().data;
+        let k = frame.intrinsics();
+        let view = DepthView { depth, width: w, height: h, k };
+        // A blob's (or a piece's) 3-D points, at most ICP_MAX_POINTS of them.
+        let points = |pixels: &mut dyn Iterator<Item = usize>| -> Vec<[f64; 3]> {
+            let all: Vec<[f64; 3]> = pixels
+                .filter(|&i| depth[i].is_finite() && depth[i] > 0.0)
+                .map(|i| {
+                    let z = f64::from(depth[i]);
+                    [((i % w) as f64 - k.cx) * z / k.fx, ((i / w) as f64 - k.cy) * z / k.fy, z]
+                })
+                .collect();
+            let stride = all.len().div_ceil(ICP_MAX_POINTS).max(1);
+            all.into_iter().step_by(stride).collect()
+        };
+        let verify = EstimateOptions { icp_iterations: options.icp_iterations.max(BLOB_ICP_ITERATIONS), ..options.clone() };
+        let mut additions = Vec::new();
+        for (b, blob) in preprocess::depth_blobs(&foreground, depth, w, h).into_iter().enumerate() {
+            let mut counts = vec![0usize; classes.len()];
+            for &i in &blob {
+                if let Some(c) = owner[i] {
+                    counts[c] += 1;
+                }
+            }
+            if blob.len() < BLOB_MIN_PIXELS {
+                continue;
+            }
+            // Each class's mean probability over the blob.
+            let mean: Vec<f64> = classes
+                .iter()
+                .map(|c| blob.iter().map(|&i| f64::from(scores.at(c.label as usize, i))).sum::<f64>() / blob.len() as f64)
+                .collect();
+            let mixed = counts.iter().filter(|&&n| n > 0).count() > 1;
+            if !mixed && mean.iter().filter(|&&p| p >= BLOB_MIN_SHARE).count() < 2 {
+                continue;
+            }
+            let Some(extent) = preprocess::blob_extent(&blob, depth, w, k, GATE_MIN_POINTS) else {
+                continue;
+            };
+            let mut candidates: Vec<usize> = (0..classes.len())
+                .filter(|&c| mean[c] >= BLOB_MIN_SHARE && f64::from(extent) <= classes[c].diameter)
+                .collect();
+            candidates.sort_by(|&a, &b| mean[b].total_cmp(&mean[a]));
+            candidates.truncate(BLOB_MAX_CANDIDATES);
+            // The class with most pixels must fit: a blob too large for it is more than one
+            // object (or labels spilled onto the background).
+            let top = (0..classes.len()).max_by_key(|&c| (counts[c], std::cmp::Reverse(c))).unwrap_or(0);
+            if !candidates.contains(&top) {
+                continue;
+            }
+            let observed = points(&mut blob.iter().copied());
+            let mut mask = vec![0u8; w * h];
+            for &i in &blob {
+                mask[i] = 255;
+            }
+            let whole = Mask::new(w, h, mask)?;
+            let mut best: Option<(f64, usize, Pose)> = None;
+            for &c in &candidates {
+                let info = &classes[c];
+                let m = ObjectMask { class: c, mask: clean_segnet_mask(&whole, frame, info.diameter) };
+                let mut rng = SplitMix64::new(options.seed ^ (b as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xB10B);
+                let pose = match self.estimator.estimate_object(frame, &m, info, &verify, &mut rng).await {
+                    Ok(posed) => posed.pose,
+                    Err(Error::InvalidMask(_)) => continue,
+                    Err(e) => return Err(e),
+                };
+                let fit = fit_at(trees[c], &observed, &view, &pose, BLOB_FIT_M);
+                // Strictly better: on a tie the more probable class stays.
+                if best.as_ref().is_none_or(|(f, _, _)| fit > *f) {
+                    best = Some((fit, c, pose));
+                }
+            }
+            let Some((_, chosen, pose)) = best else {
+                continue;
+            };
+            let mut joined = Vec::new();
+            for c in (0..classes.len()).filter(|&c| c != chosen && counts[c] > 0) {
+                let piece = points(&mut blob.iter().copied().filter(|&i| owner[i] == Some(c)));
+                if !piece.is_empty() && icp::inlier_fraction(trees[chosen], &piece, &pose, BLOB_FIT_M) >= BLOB_EXPLAINED {
+                    joined.extend(blob.iter().copied().filter(|&i| owner[i] == Some(c)));
+                }
+            }
+            if !joined.is_empty() {
+                joined.sort_unstable();
+                additions.push((chosen, joined));
+            }
+        }
+        Ok(additions)
+    }
+}
+
+/// Blobs with fewer pixels keep SegNet's labels ([`SegNetSegmenter::blobs`]).
+pub const BLOB_MIN_PIXELS: usize = 100;
+/// The least mean SegNet probability over a blob that makes a class one of its candidates.
+pub const BLOB_MIN_SHARE: f64 = 0.15;
+/// The fewest ICP iterations a blob's candidate poses get before their depth fits are compared.
+pub const BLOB_ICP_ITERATIONS: usize = 30;
+/// The least share of another class's points in a blob that the winning class's posed model
+/// must explain for them to join it.
+pub const BLOB_EXPLAINED: f64 = 0.5;
+/// How near (metres) a posed model must come to a blob's point to explain it.
+pub const BLOB_FIT_M: f64 = 0.005;
+/// The most classes a blob is posed as (those of highest mean probability).
+pub const BLOB_MAX_CANDIDATES: usize = 3;
+
+/// SegNet's probability of each label at its own resolution, read at frame pixels as the labels
+/// are upsampled (nearest; pixels past the last full block use the last one).
+struct LabelScores {
+    /// `[label][row][col]` at SegNet's padded resolution.
+    probs: Vec<f32>,
+    plane: usize,
+    pw: usize,
+    f: usize,
+    sw: usize,
+    sh: usize,
+    w: usize,
+}
+
+impl LabelScores {
+    /// From SegNet's logits `[labels][plane]` (`plane` = padded rows × `pw`), for a frame `w`
+    /// wide segmented at `1/f` scale (`sw × sh` full blocks).
+    fn softmax(mut logits: Vec<f32>, plane: usize, pw: usize, f: usize, (sw, sh): (usize, usize), w: usize) -> Self {
+        let labels = if plane == 0 { 0 } else { logits.len() / plane };
+        for s in 0..plane {
+            let max = (0..labels).map(|l| logits[l * plane + s]).fold(f32::NEG_INFINITY, f32::max);
+            let mut sum = 0.0;
+            for l in 0..labels {
+                let e = (logits[l * plane + s] - max).exp();
+                logits[l * plane + s] = e;
+                sum += e;
+            }
+            for l in 0..labels {
+                logits[l * plane + s] /= sum;
+            }
+        }
+        Self { probs: logits, plane, pw, f, sw, sh, w }
+    }
+
+    /// The probability of `label` at frame pixel `i` (0 for a label SegNet does not have).
+    fn at(&self, label: usize, i: usize) -> f32 {
+        let (r, c) = (i / self.w, i % self.w);
+        let s = (r / self.f).min(self.sh.saturating_sub(1)) * self.pw + (c / self.f).min(self.sw.saturating_sub(1));
+        self.probs.get(label * self.plane + s).copied().unwrap_or(0.0)
     }
 }
 
@@ -566,6 +755,15 @@ impl Segmenter for SegNetSegmenter<'_> {
         } else {
             self.segnet.forward(x)?
         };
+        // The blobs weigh every class's probability, not only the winning label.
+        let scores = match (&self.blobs, self.raw) {
+            (Some(_), false) => {
+                let data = logits.clone().into_data_async().await.map_err(|e| Error::Backend(format!("reading back SegNet logits: {e:?}")))?;
+                let logits: Vec<f32> = data.try_into_vec_as::<f32>().map_err(|e| Error::Backend(format!("SegNet logits: {e:?}")))?;
+                Some(LabelScores::softmax(logits, ph * pw, pw, f, (w / f, h / f), w))
+            }
+            _ => None,
+        };
         let small = SegNet::labels(logits);
         let data = small
             .into_data_async()
@@ -581,6 +779,10 @@ impl Segmenter for SegNetSegmenter<'_> {
                 labels[r * w + c] = small[sr * pw + (c / f).min(sw - 1)];
             }
         }
+        let additions = match (&self.blobs, &scores) {
+            (Some(options), Some(scores)) => Scoped::new(self.estimator.convs.clone(), self.regroup(frame, &labels, scores, options)).await?,
+            _ => Vec::new(),
+        };
         let pw = w;
         let mut masks = Vec::new();
         for (class, info) in self.estimator.classes.iter().enumerate() {
@@ -593,6 +795,12 @@ impl Segmenter for SegNetSegmenter<'_> {
                         any = true;
                     }
                 }
+            }
+            for (_, pixels) in additions.iter().filter(|(c, _)| *c == class) {
+                for &i in pixels {
+                    data[i] = 255;
+                }
+                any = true;
             }
             if any {
                 let mask = Mask::new(w, h, data)?;
@@ -617,7 +825,11 @@ struct DepthView<'a> {
 /// model points that land on a pixel with depth but lie more than that in front of it (the
 /// camera would see them there, and sees something farther instead).
 fn depth_fit(tree: &KdTree, observed: &[[f64; 3]], depth: &DepthView<'_>, pose: &Pose, diameter: f64) -> f64 {
-    let tolerance = (0.03 * diameter).max(0.003);
+    fit_at(tree, observed, depth, pose, (0.03 * diameter).max(0.003))
+}
+
+/// [`depth_fit`] at a given `tolerance` (metres).
+fn fit_at(tree: &KdTree, observed: &[[f64; 3]], depth: &DepthView<'_>, pose: &Pose, tolerance: f64) -> f64 {
     let explained = icp::inlier_fraction(tree, observed, pose, tolerance);
     let (mut seen, mut in_front) = (0usize, 0usize);
     for &m in tree.points() {
@@ -748,5 +960,67 @@ mod tests {
         // model (about a quarter of the points over pixels with depth) in front of it.
         let ahead = fit(&Pose { translation: [0.0, 0.0, 0.48], ..truth });
         assert!(ahead < -0.2, "{ahead}");
+    }
+
+    /// The blob regrouping on a rendered sample with the default model: with the egg box's
+    /// annotated pixels split between egg box and glue bottle (left half glue, the kind of split
+    /// a small SegNet makes between look-alike classes) the egg box's mask gains the glue half
+    /// back, and no pixel of another object.
+    #[cfg(not(target_arch = "wasm32"))]
+    #[test]
+    fn blobs_rejoin_an_object_split_between_classes() {
+        let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let bytes = std::fs::read(root.join("models/default.mfb")).expect("models/default.mfb");
+        let est = Estimator::from_bundle(&Bundle::from_bytes(&bytes).unwrap(), Device::flex()).unwrap();
+        let dir = root.join("samples/synt-000003-000007");
+        let read = |f: &str| std::fs::read(dir.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+        let (k, scale) = crate::camera::parse_intrinsics_json(&String::from_utf8(read("camera.json")).unwrap(), None).unwrap();
+        let rgb = crate::frame::RgbImage::decode(&read("rgb.png")).unwrap();
+        let depth = crate::frame::DepthImage::decode_png(&read("depth.png"), scale.unwrap() as f32 / 1000.0).unwrap();
+        let frame = RgbdFrame::new(rgb, depth, k).unwrap();
+        let (w, h) = (frame.width() as usize, frame.height() as usize);
+        let annotated: Vec<i64> = image::load_from_memory(&read("label.png")).unwrap().to_luma8().into_raw().into_iter().map(i64::from).collect();
+        assert_eq!(annotated.len(), w * h);
+        let label_of = |name: &str| est.classes().iter().find(|c| c.name == name).map(|c| c.label as i64).unwrap();
+        let (eggbox, glue) = (label_of("eggbox"), label_of("glue"));
+        let egg: Vec<usize> = (0..w * h).filter(|&i| annotated[i] == eggbox).collect();
+        assert!(egg.len() > 2000, "the sample shows the egg box ({} pixels)", egg.len());
+        let mut cols: Vec<usize> = egg.iter().map(|&i| i % w).collect();
+        cols.sort_unstable();
+        let mid = cols[cols.len() / 2];
+        let mut split = annotated.clone();
+        for &i in &egg {
+            if i % w < mid {
+                split[i] = glue;
+            }
+        }
+        let share = |l: &[i64]| egg.iter().filter(|&&i| l[i] == eggbox).count() as f64 / egg.len() as f64;
+        assert!(share(&split) < 0.6, "the split leaves {:.2} of the egg box labelled so", share(&split));
+        let options = EstimateOptions { refine_iterations: 0, pose_vote: PoseVote::Mean, ..Default::default() };
+        let seg = est.segmenter().unwrap().blobs(Some(options.clone()));
+        // SegNet's probabilities as the split labels say (one-hot, at the frame's resolution).
+        let n_labels = est.classes().iter().map(|c| c.label as usize).max().unwrap() + 1;
+        let mut onehot = vec![0.0f32; n_labels * w * h];
+        for (i, &l) in split.iter().enumerate() {
+            onehot[l as usize * w * h + i] = 1.0;
+        }
+        let scores = LabelScores { probs: onehot, plane: w * h, pw: w, f: 1, sw: w, sh: h, w };
+        let additions = futures_lite::future::block_on(seg.regroup(&frame, &split, &scores, &options)).unwrap();
+        let egg_class = est.classes().iter().position(|c| c.label as i64 == eggbox).unwrap();
+        let mut joined = split.clone();
+        for (class, pixels) in &additions {
+            assert_eq!(*class, egg_class, "only the egg box gains pixels");
+            for &i in pixels {
+                assert_eq!(annotated[i], eggbox, "pixel {i} of another object joins the egg box");
+                joined[i] = eggbox;
+            }
+        }
+        assert!(share(&joined) > 0.95, "after regrouping {:.3} of the egg box is in its mask", share(&joined));
+        // Without meshes the option is a typed error, not a guess.
+        let mut bare = Estimator::from_bundle(&Bundle::from_bytes(&bytes).unwrap(), Device::flex()).unwrap();
+        bare.icp_models = vec![None; bare.classes.len()];
+        let seg = bare.segmenter().unwrap().blobs(Some(options.clone()));
+        let e = futures_lite::future::block_on(seg.regroup(&frame, &split, &scores, &options));
+        assert!(matches!(&e, Err(Error::InvalidArgument(m)) if m.contains("segnetBlobs")), "{e:?}");
     }
 }

@@ -253,6 +253,10 @@ fn icp_needs_model_points_and_brings_the_default_models_poses_closer() {
     let hypotheses = EstimateOptions { refine_iterations: 0, pose_hypotheses: 4, ..Default::default() };
     let err = lite.estimate_poses_blocking(&frame, &ProvidedMasks(masks.clone()), &hypotheses).unwrap_err();
     assert!(matches!(err, maskedfusion::Error::InvalidArgument(_)) && err.to_string().contains("mesh"), "{err}");
+    // So do SegNet's depth blobs, which pose each candidate class with ICP.
+    let blobs = EstimateOptions { refine_iterations: 0, segnet_blobs: true, ..Default::default() };
+    let err = lite.estimate_poses_blocking(&frame, &lite.segmenter_for(&blobs).unwrap(), &blobs).unwrap_err();
+    assert!(matches!(err, maskedfusion::Error::InvalidArgument(_)) && err.to_string().contains("segnetBlobs") && err.to_string().contains("mesh"), "{err}");
     let err = EstimateOptions { icp_iterations: 101, ..Default::default() }.validate().unwrap_err();
     assert!(err.to_string().contains("icpIterations"), "{err}");
 

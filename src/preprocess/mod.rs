@@ -3,11 +3,13 @@
 //! back-projection to point clouds.
 
 pub mod bbox;
+pub mod blobs;
 pub mod cloud;
 pub mod crop;
 pub mod mask;
 
 pub use bbox::{BBox, linemod_bbox, linemod_mask_to_bbox, ycb_bbox};
+pub use blobs::{blob_extent, depth_blobs};
 pub use cloud::{DepthConvention, backproject, depth_gate};
 pub use crop::{ObjectCrop, choose_pixels, crop_object, map_choose, resample_crop};
 pub use mask::{Mask, dilate_2x1_callss, dilate_5x5, largest_component, median_3x3, postprocess};

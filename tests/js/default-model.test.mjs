@@ -108,6 +108,19 @@ if (HAS_DEFAULT) {
     for (const id of sample.frame.ids) assert.ok(found.has(id), `object ${id} not found`);
   });
 
+  test('default model\'s SegNet with segnetBlobs on every verified sample: masks only gain pixels, no object is lost', async () => {
+    for (const s of SAMPLES) {
+      const sample = loadSample(s.dir);
+      const plain = await estimate(sample.frame, { backend: 'cpu' }, { masks: 'segnet', refineIterations: 0, poseVote: 'mean' });
+      const blobs = await estimate(sample.frame, { backend: 'cpu' }, { masks: 'segnet', refineIterations: 0, poseVote: 'mean', segnetBlobs: true });
+      for (const p of plain.objects) {
+        const b = blobs.objects.find((o) => o.classId === p.classId);
+        assert.ok(b, `${s.dir}: ${p.label} lost with segnetBlobs`);
+        assert.ok(b.maskPixels >= p.maskPixels, `${s.dir} ${p.label}: ${p.maskPixels} -> ${b.maskPixels} mask pixels`);
+      }
+    }
+  });
+
   test("default model with poseVote 'mean' on every verified sample: other poses, and every object still passes", async (t) => {
     for (const s of SAMPLES) {
       const sample = loadSample(s.dir);

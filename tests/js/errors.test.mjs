@@ -62,6 +62,7 @@ const CASES = String.raw`({
   optPoseVoteBad:  ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, poseVote: 'median' }]],
   optHypotheses0:  ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, poseHypotheses: 0 }]],
   optFlipString:   ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, segnetFlip: 'yes' }]],
+  optBlobsNumber:  ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, segnetBlobs: 1 }]],
   optMinPixels0:   ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, minPixels: 0 }]],
   optSeedNegative: ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, seed: -1 }]],
   optClassesBad:   ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, classes: 'ape' }]],
