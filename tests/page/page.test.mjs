@@ -116,7 +116,7 @@ describe('demo page', () => {
       await page.fill('#icp', '10'); // depth ICP on: the bundle's meshes are its model points
       await page.fill('#hypotheses', '3'); // and pose hypotheses, scored against the same meshes
       await page.check('#segnet-flip');
-      await page.check('#segnet-blobs'); // passes the SDK's option checks (no effect on annotated masks)
+      assert.equal(await page.isChecked('#segnet-blobs'), true, 'depth blobs are on in the demo');
       await loadSample(page);
       await page.waitForFunction(() => document.querySelectorAll('#objects .object-item').length === 8, null, { timeout: 600_000 });
       assert.deepEqual(await listedObjects(page), EXPECTED_OBJECTS);
