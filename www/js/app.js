@@ -617,7 +617,9 @@ async function runEstimate() {
   const poseVote = $('vote').value === 'most-confident' ? 'most-confident' : 'mean';
   // Hypotheses are scored against the display meshes too.
   const poseHypotheses = state.bundle?.meshes.size ? Math.max(1, Math.min(17, Math.round(Number($('hypotheses').value) || 1))) : 1;
-  const options = { refineIterations: refine, icpIterations: icp, poseVote, poseHypotheses, segnetFlip: $('segnet-flip').checked, segnetBlobs: $('segnet-blobs').checked };
+  // So are the depth blobs' candidate classes.
+  const segnetBlobs = Boolean(state.bundle?.meshes.size) && $('segnet-blobs').checked;
+  const options = { refineIterations: refine, icpIterations: icp, poseVote, poseHypotheses, segnetFlip: $('segnet-flip').checked, segnetBlobs };
   if (labels) options.masks = { labels: labels.data, width: labels.width, height: labels.height };
   $('stage-busy-text').textContent = `Estimating on ${est.backend === 'webgpu' ? 'WebGPU' : 'the CPU'}…`;
   const t0 = performance.now();
