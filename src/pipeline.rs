@@ -282,7 +282,7 @@ impl Estimator {
         }
     }
 
-    /// [`Self::segmenter`] set up as `options` ask (`segnet_flip`): the segmentation stage of
+    /// [`Self::segmenter`] set up as `options` ask (`segnet_flip`, `segnet_blobs`): the segmentation stage of
     /// [`Self::estimate_poses`] when the caller brings no masks.
     pub fn segmenter_for(&self, options: &EstimateOptions) -> Result<SegNetSegmenter<'_>> {
         Ok(self.segmenter()?.flip(options.segnet_flip).blobs(options.segnet_blobs.then(|| options.clone())))
@@ -587,16 +587,10 @@ impl SegNetSegmenter<'_> {
         let k = frame.intrinsics();
         let view = DepthView { depth, width: w, height: h, k };
         // A blob's (or a piece's) 3-D points, at most ICP_MAX_POINTS of them.
-        let points = |pixels: &mut dyn Iterator<Item = usize>| -> Vec<[f64; 3]> {
-            let all: Vec<[f64; 3]> = pixels
-                .filter(|&i| depth[i].is_finite() && depth[i] > 0.0)
-                .map(|i| {
-                    let z = f64::from(depth[i]);
-                    [((i % w) as f64 - k.cx) * z / k.fx, ((i / w) as f64 - k.cy) * z / k.fy, z]
-                })
-                .collect();
+        let points = |pixels: Vec<usize>| -> Vec<[f64; 3]> {
+            let (_, all) = preprocess::cloud::frame_points(depth, w, k, pixels);
             let stride = all.len().div_ceil(ICP_MAX_POINTS).max(1);
-            all.into_iter().step_by(stride).collect()
+            all.iter().step_by(stride).map(|p| p.map(f64::from)).collect()
         };
         let verify = EstimateOptions { icp_iterations: options.icp_iterations.max(BLOB_ICP_ITERATIONS), ..options.clone() };
         let mut additions = Vec::new();
@@ -633,7 +627,7 @@ impl SegNetSegmenter<'_> {
             if !candidates.contains(&top) {
                 continue;
             }
-            let observed = points(&mut blob.iter().copied());
+            let observed = points(blob.clone());
             let mut mask = vec![0u8; w * h];
             for &i in &blob {
                 mask[i] = 255;
@@ -660,9 +654,10 @@ impl SegNetSegmenter<'_> {
             };
             let mut joined = Vec::new();
             for c in (0..classes.len()).filter(|&c| c != chosen && counts[c] > 0) {
-                let piece = points(&mut blob.iter().copied().filter(|&i| owner[i] == Some(c)));
+                let pixels: Vec<usize> = blob.iter().copied().filter(|&i| owner[i] == Some(c)).collect();
+                let piece = points(pixels.clone());
                 if !piece.is_empty() && icp::inlier_fraction(trees[chosen], &piece, &pose, BLOB_FIT_M) >= BLOB_EXPLAINED {
-                    joined.extend(blob.iter().copied().filter(|&i| owner[i] == Some(c)));
+                    joined.extend(pixels);
                 }
             }
             if !joined.is_empty() {

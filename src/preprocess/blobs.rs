@@ -6,6 +6,7 @@
 //! in the image *and* in depth are one surface; when that surface is no larger than an object it
 //! is one object, and can be given one class ([`crate::pipeline::SegNetSegmenter::blobs`]).
 
+use super::cloud::{coordinate_median, frame_points};
 use crate::camera::Intrinsics;
 
 /// Two neighbouring depth readings (metres) belong to one surface when they differ by at most
@@ -73,34 +74,14 @@ pub fn depth_blobs(foreground: &[bool], depth: &[f32], width: usize, height: usi
 /// twice the 90th percentile of the distances of their 3-D points from the coordinate-wise
 /// median (metres; a robust diameter). `None` with fewer than `min_points` valid readings.
 pub fn blob_extent(pixels: &[usize], depth: &[f32], width: usize, k: &Intrinsics, min_points: usize) -> Option<f32> {
-    let (fx, fy, cx, cy) = (k.fx as f32, k.fy as f32, k.cx as f32, k.cy as f32);
-    let points: Vec<[f32; 3]> = pixels
-        .iter()
-        .filter_map(|&i| {
-            let z = *depth.get(i)?;
-            valid(z).then(|| {
-                let (u, v) = ((i % width) as f32, (i / width) as f32);
-                [(u - cx) * z / fx, (v - cy) * z / fy, z]
-            })
-        })
-        .collect();
+    let (_, points) = frame_points(depth, width, k, pixels.iter().copied());
     if points.len() < min_points.max(1) {
         return None;
     }
-    let mut centre = [0.0f32; 3];
-    let mut values = vec![0.0f32; points.len()];
-    for (axis, c) in centre.iter_mut().enumerate() {
-        for (v, p) in values.iter_mut().zip(&points) {
-            *v = p[axis];
-        }
-        let mid = values.len() / 2;
-        *c = *values.select_nth_unstable_by(mid, f32::total_cmp).1;
-    }
-    for (v, p) in values.iter_mut().zip(&points) {
-        *v = (0..3).map(|a| (p[a] - centre[a]).powi(2)).sum::<f32>().sqrt();
-    }
-    let k90 = (values.len() * 9 / 10).min(values.len() - 1);
-    Some(2.0 * *values.select_nth_unstable_by(k90, f32::total_cmp).1)
+    let centre = coordinate_median(&points)?;
+    let mut distances: Vec<f32> = points.iter().map(|p| (0..3).map(|a| (p[a] - centre[a]).powi(2)).sum::<f32>().sqrt()).collect();
+    let k90 = (distances.len() * 9 / 10).min(distances.len() - 1);
+    Some(2.0 * *distances.select_nth_unstable_by(k90, f32::total_cmp).1)
 }
 
 #[cfg(test)]

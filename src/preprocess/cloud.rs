@@ -93,32 +93,20 @@ pub fn depth_gate(mask: &Mask, depth: &[f32], intrinsics: &Intrinsics, radius: f
     if depth.len() != w * h || !(radius > 0.0) {
         return mask.clone();
     }
-    let (fx, fy, cx, cy) = (intrinsics.fx as f32, intrinsics.fy as f32, intrinsics.cx as f32, intrinsics.cy as f32);
     // Each valid pixel's point, computed once.
-    let points: Vec<(usize, [f32; 3])> = (0..w * h)
-        .filter(|&i| mask.data()[i] != 0 && depth[i].is_finite() && depth[i] > 0.0)
-        .map(|i| {
-            let (z, u, v) = (depth[i], (i % w) as f32, (i / w) as f32);
-            (i, [(u - cx) * z / fx, (v - cy) * z / fy, z])
-        })
-        .collect();
+    let (pixels, points) = frame_points(depth, w, intrinsics, (0..w * h).filter(|&i| mask.data()[i] != 0));
     let min_kept = min_kept.max(1);
     if points.len() < min_kept {
         return mask.clone();
     }
-    let mut centre = [0.0f32; 3];
-    let mut axis_values = vec![0.0f32; points.len()];
-    for (axis, c) in centre.iter_mut().enumerate() {
-        for (v, (_, p)) in axis_values.iter_mut().zip(&points) {
-            *v = p[axis];
-        }
-        let mid = axis_values.len() / 2;
-        *c = *axis_values.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
-    }
-    let far: Vec<usize> = points
+    let Some(centre) = coordinate_median(&points) else {
+        return mask.clone();
+    };
+    let far: Vec<usize> = pixels
         .iter()
+        .zip(&points)
         .filter(|(_, p)| (0..3).map(|a| (p[a] - centre[a]) * (p[a] - centre[a])).sum::<f32>() > radius * radius)
-        .map(|&(i, _)| i)
+        .map(|(&i, _)| i)
         .collect();
     if far.is_empty() || points.len() - far.len() < min_kept {
         return mask.clone();
@@ -128,6 +116,36 @@ pub fn depth_gate(mask: &Mask, depth: &[f32], intrinsics: &Intrinsics, radius: f
         data[i] = 0;
     }
     Mask::new(w, h, data).unwrap_or_else(|_| mask.clone())
+}
+
+/// The frame pixels of `pixels` (row-major indices into the metric `depth`, `width` wide) that
+/// have a reading (finite depth > 0), and their camera-frame points (metres): [`backproject`]
+/// over the whole frame. Nothing when the sizes disagree.
+pub fn frame_points(depth: &[f32], width: usize, intrinsics: &Intrinsics, pixels: impl IntoIterator<Item = usize>) -> (Vec<usize>, Vec<[f32; 3]>) {
+    let height = if width == 0 { 0 } else { depth.len() / width };
+    let whole = BBox { rmin: 0, rmax: height as i64, cmin: 0, cmax: width as i64 };
+    let valid: Vec<usize> = pixels.into_iter().filter(|&i| depth.get(i).is_some_and(|d| d.is_finite() && *d > 0.0)).collect();
+    match backproject(depth, width, intrinsics, &whole, &valid, DepthConvention::Metres) {
+        Ok(points) => (valid, points),
+        Err(_) => (Vec::new(), Vec::new()),
+    }
+}
+
+/// The coordinate-wise median of `points` (the upper one of an even count); `None` for none.
+pub fn coordinate_median(points: &[[f32; 3]]) -> Option<[f32; 3]> {
+    if points.is_empty() {
+        return None;
+    }
+    let mut centre = [0.0f32; 3];
+    let mut values = vec![0.0f32; points.len()];
+    for (axis, c) in centre.iter_mut().enumerate() {
+        for (v, p) in values.iter_mut().zip(points) {
+            *v = p[axis];
+        }
+        let mid = values.len() / 2;
+        *c = *values.select_nth_unstable_by(mid, f32::total_cmp).1;
+    }
+    Some(centre)
 }
 
 #[cfg(test)]
