@@ -22,9 +22,10 @@ const sets = [
   ['paper (SegNet, no options)', { refineIterations: 0 }],
   ['poseVote mean', base],
   ['+ segnetBlobs', { ...base, segnetBlobs: true }],
+  ['+ segnetGrow', { ...base, segnetGrow: true }],
   ['+ segnetFlip', { ...base, segnetFlip: true }],
   ['+ icpIterations 30, poseHypotheses 8', { ...base, icpIterations: 30, poseHypotheses: 8 }],
-  ['everything (ICP 30, 8 hypotheses, mirror, blobs)', { ...base, icpIterations: 30, poseHypotheses: 8, segnetFlip: true, segnetBlobs: true }],
+  ['everything (ICP 30, 8 hypotheses, mirror, blobs, growth)', { ...base, icpIterations: 30, poseHypotheses: 8, segnetFlip: true, segnetBlobs: true, segnetGrow: true }],
 ];
 const frames = SAMPLES.map((s) => loadSample(s.dir).frame);
 

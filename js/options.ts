@@ -17,9 +17,10 @@ export interface WasmOptions {
   poseHypotheses?: number;
   segnetFlip?: boolean;
   segnetBlobs?: boolean;
+  segnetGrow?: boolean;
 }
 
-const KNOWN_KEYS: ReadonlySet<string> = new Set(['refineIterations', 'classes', 'masks', 'minPixels', 'seed', 'icpIterations', 'poseVote', 'poseHypotheses', 'segnetFlip', 'segnetBlobs']);
+const KNOWN_KEYS: ReadonlySet<string> = new Set(['refineIterations', 'classes', 'masks', 'minPixels', 'seed', 'icpIterations', 'poseVote', 'poseHypotheses', 'segnetFlip', 'segnetBlobs', 'segnetGrow']);
 const POSE_VOTES: ReadonlySet<string> = new Set<PoseVote>(['most-confident', 'mean']);
 const MAX_REFINE_ITERATIONS = 32;
 const MAX_ICP_ITERATIONS = 100;
@@ -37,7 +38,7 @@ export function readOptions(options: EstimateOptions | undefined): { wasm: WasmO
     if (!KNOWN_KEYS.has(key)) fail('INVALID_ARGUMENT', `unknown option '${key}' (known: ${[...KNOWN_KEYS].join(', ')})`);
   }
   const wasm: WasmOptions = {};
-  const { refineIterations, classes, minPixels, seed, icpIterations, poseVote, poseHypotheses, segnetFlip, segnetBlobs } = options;
+  const { refineIterations, classes, minPixels, seed, icpIterations, poseVote, poseHypotheses, segnetFlip, segnetBlobs, segnetGrow } = options;
   if (refineIterations !== undefined) {
     if (!isCount(refineIterations) || refineIterations > MAX_REFINE_ITERATIONS) {
       fail('INVALID_ARGUMENT', `refineIterations must be an integer in 0..=${MAX_REFINE_ITERATIONS} (got ${String(refineIterations)})`);
@@ -83,6 +84,10 @@ export function readOptions(options: EstimateOptions | undefined): { wasm: WasmO
   if (segnetBlobs !== undefined) {
     if (typeof segnetBlobs !== 'boolean') fail('INVALID_ARGUMENT', `segnetBlobs must be true or false (got ${JSON.stringify(segnetBlobs) ?? String(segnetBlobs)})`);
     wasm.segnetBlobs = segnetBlobs;
+  }
+  if (segnetGrow !== undefined) {
+    if (typeof segnetGrow !== 'boolean') fail('INVALID_ARGUMENT', `segnetGrow must be true or false (got ${JSON.stringify(segnetGrow) ?? String(segnetGrow)})`);
+    wasm.segnetGrow = segnetGrow;
   }
   return { wasm, masks: options.masks };
 }

@@ -262,6 +262,16 @@ export interface EstimateOptions {
    * per candidate of each mixed blob. Default false; no effect when you supply `masks`.
    */
   segnetBlobs?: boolean;
+  /**
+   * Not part of MaskedFusion. Each SegNet mask also gains the pixels that SegNet labelled
+   * background but whose depth continues the mask's surface: touching it, off the frame's
+   * support plane (the table, found in the depth) and within 0.75 of the object's diameter of
+   * the mask's centre, in no other object's mask. A small SegNet leaves pale or shadowed parts
+   * of an object unlabelled; their depth still joins the labelled part, the table's does not.
+   * Needs no meshes; a few milliseconds per frame. Default false; no effect when you supply
+   * `masks`.
+   */
+  segnetGrow?: boolean;
 }
 
 /** One object class of the loaded model. */

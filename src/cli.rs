@@ -66,6 +66,10 @@ enum Command {
     Sample {
         #[command(flatten)]
         pose: PoseArgs,
+        /// Segment every sample with the model's SegNet instead of the annotated masks the
+        /// index gives (what the `--segnet-*` options act on).
+        #[arg(long)]
+        segnet: bool,
     },
     /// Write a model bundle with freshly initialised (untrained) networks for the objects of a
     /// BOP models folder (`models_info.json`, optional `names.json`, `obj_NNNNNN.ply` in mm):
@@ -600,7 +604,7 @@ fn run() -> Result<()> {
             std::fs::write(&out, &bytes).map_err(|e| Error::Io(format!("{}: {e}", out.display())))?;
             json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "calibration": calibration })
         }
-        Command::Sample { pose } => sample_command(&pose)?,
+        Command::Sample { pose, segnet } => sample_command(&pose, segnet)?,
     };
     // A closed pipe (`| head`) is not an error worth a panic.
     let _ = std::io::Write::write_all(&mut std::io::stdout(), format!("{}\n", serde_json::to_string_pretty(&out).unwrap_or_default()).as_bytes());
@@ -611,7 +615,7 @@ fn run() -> Result<()> {
 /// (`samples/index.json`), each pose scored against the sample's ground truth (ADD, ADD-S for
 /// symmetric objects, pass = below 10 % of the diameter); without one, `preprocess` on
 /// `samples/lmo-000003` with its ground truth.
-fn sample_command(pose: &PoseArgs) -> Result<serde_json::Value> {
+fn sample_command(pose: &PoseArgs, segnet: bool) -> Result<serde_json::Value> {
     use crate::pipeline::{Estimator, ObjectMask, ProvidedMasks};
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("samples");
     let Some(model) = default_model() else {
@@ -643,7 +647,8 @@ fn sample_command(pose: &PoseArgs) -> Result<serde_json::Value> {
         let dir = root.join(entry["dir"].as_str().unwrap_or_default());
         let frame = load_frame(&dir.join("rgb.png"), &dir.join("depth.png"), &dir.join("camera.json"), None)?;
         let options = pose.options(crate::pipeline::EstimateOptions::default().refine_iterations);
-        let result = if entry["masks"].as_bool() == Some(true) {
+        let annotated = entry["masks"].as_bool() == Some(true) && !segnet;
+        let result = if annotated {
             let (w, h) = (frame.width() as usize, frame.height() as usize);
             let labels = load_labels(&dir.join("label.png"), w, h)?;
             let mut masks = Vec::new();
@@ -689,7 +694,7 @@ fn sample_command(pose: &PoseArgs) -> Result<serde_json::Value> {
             }
         }
         out.push(json!({
-            "sample": entry["dir"], "name": entry["name"], "masks": if entry["masks"].as_bool() == Some(true) { "annotated" } else { "SegNet" },
+            "sample": entry["dir"], "name": entry["name"], "masks": if annotated { "annotated" } else { "SegNet" },
             "passed": format!("{passed}/{}", objects.len()), "total_ms": (result.total_ms * 10.0).round() / 10.0, "objects": objects,
         }));
     }
@@ -968,6 +973,11 @@ struct PoseArgs {
     /// MaskedFusion.
     #[arg(long)]
     segnet_blobs: bool,
+    /// SegNet masks: each mask also gains the unlabelled pixels that continue its surface in
+    /// depth, off the frame's support plane and within the object's size. Not part of
+    /// MaskedFusion.
+    #[arg(long)]
+    segnet_grow: bool,
 }
 
 impl PoseArgs {
@@ -979,6 +989,7 @@ impl PoseArgs {
             pose_hypotheses: self.hypotheses,
             segnet_flip: self.segnet_flip,
             segnet_blobs: self.segnet_blobs,
+            segnet_grow: self.segnet_grow,
             ..Default::default()
         }
     }

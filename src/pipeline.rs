@@ -92,6 +92,10 @@ pub struct EstimateOptions {
     /// explains ([`SegNetSegmenter::blobs`]). Needs the bundle's meshes. For the SegNet stage
     /// only. Not part of MaskedFusion.
     pub segnet_blobs: bool,
+    /// Each SegNet mask also gains the pixels SegNet left unlabelled that continue its surface
+    /// in depth, off the frame's support plane and within the object's size
+    /// ([`SegNetSegmenter::grow`]). For the SegNet stage only. Not part of MaskedFusion.
+    pub segnet_grow: bool,
 }
 
 impl Default for EstimateOptions {
@@ -106,6 +110,7 @@ impl Default for EstimateOptions {
             pose_hypotheses: 1,
             segnet_flip: false,
             segnet_blobs: false,
+            segnet_grow: false,
         }
     }
 }
@@ -277,15 +282,15 @@ impl Estimator {
     /// This estimator's SegNet as a [`Segmenter`].
     pub fn segmenter(&self) -> Result<SegNetSegmenter<'_>> {
         match &self.segnet {
-            Some(segnet) => Ok(SegNetSegmenter { estimator: self, segnet, raw: false, flip: false, blobs: None }),
+            Some(segnet) => Ok(SegNetSegmenter { estimator: self, segnet, raw: false, flip: false, blobs: None, grow: false }),
             None => Err(Error::InvalidArgument("this model has no SegNet: supply masks".into())),
         }
     }
 
-    /// [`Self::segmenter`] set up as `options` ask (`segnet_flip`, `segnet_blobs`): the segmentation stage of
+    /// [`Self::segmenter`] set up as `options` ask (`segnet_flip`, `segnet_blobs`, `segnet_grow`): the segmentation stage of
     /// [`Self::estimate_poses`] when the caller brings no masks.
     pub fn segmenter_for(&self, options: &EstimateOptions) -> Result<SegNetSegmenter<'_>> {
-        Ok(self.segmenter()?.flip(options.segnet_flip).blobs(options.segnet_blobs.then(|| options.clone())))
+        Ok(self.segmenter()?.flip(options.segnet_flip).blobs(options.segnet_blobs.then(|| options.clone())).grow(options.segnet_grow))
     }
 
     /// Estimates the poses of every object `segmenter` finds in `frame`.
@@ -530,6 +535,7 @@ pub struct SegNetSegmenter<'a> {
     raw: bool,
     flip: bool,
     blobs: Option<EstimateOptions>,
+    grow: bool,
 }
 
 impl SegNetSegmenter<'_> {
@@ -568,6 +574,50 @@ impl SegNetSegmenter<'_> {
     pub fn blobs(mut self, options: Option<EstimateOptions>) -> Self {
         self.blobs = options;
         self
+    }
+
+    /// `true`: after the clean-up, each class's mask gains the pixels that continue its surface
+    /// through depth ([`preprocess::grow::grow_mask`]): 8-connected to it with continuous depth,
+    /// labelled background by SegNet and in no other mask, off the frame's support plane
+    /// ([`preprocess::grow::support_plane`], the table; without one, depth alone bounds the
+    /// growth) and within [`GROW_RADIUS`] of the object's diameter from the mask's median point.
+    /// A small SegNet labels the pale or shadowed parts of an object as background; their depth
+    /// still continues the labelled part, the table's does not. Masks only gain pixels, in class
+    /// order (the first mask to reach a pixel keeps it). Ignored with [`Self::raw`]. Not part of
+    /// MaskedFusion.
+    pub fn grow(mut self, grow: bool) -> Self {
+        self.grow = grow;
+        self
+    }
+
+    /// [`Self::grow`] on the cleaned `masks` of `frame`, whose SegNet labels are `labels`.
+    fn complete(&self, frame: &RgbdFrame, labels: &[i64], masks: &mut [ObjectMask]) -> Result<()> {
+        let (w, h) = (frame.width() as usize, frame.height() as usize);
+        let depth = &frame.depth().data;
+        let k = frame.intrinsics();
+        let plane = preprocess::grow::support_plane(depth, w, k, GROW_PLANE_SEED);
+        let classes = &self.estimator.classes;
+        let mut claimed: Vec<bool> = labels.iter().map(|&l| classes.iter().any(|c| c.label as i64 == l)).collect();
+        for m in masks.iter() {
+            for (c, &v) in claimed.iter_mut().zip(m.mask.data()) {
+                *c |= v != 0;
+            }
+        }
+        for m in masks.iter_mut() {
+            let free: Vec<bool> = claimed.iter().map(|c| !c).collect();
+            let radius = (GROW_RADIUS * classes[m.class].diameter) as f32;
+            let added = preprocess::grow::grow_mask(m.mask.data(), &free, depth, w, k, plane.as_ref(), radius);
+            if added.is_empty() {
+                continue;
+            }
+            let mut data = m.mask.data().to_vec();
+            for i in added {
+                data[i] = 255;
+                claimed[i] = true;
+            }
+            m.mask = Mask::new(w, h, data)?;
+        }
+        Ok(())
     }
 
     /// The pixels each blob's winning class gains (see [`Self::blobs`]), from `labels` (SegNet's
@@ -668,6 +718,12 @@ impl SegNetSegmenter<'_> {
         Ok(additions)
     }
 }
+
+/// How far from a mask's median point [`SegNetSegmenter::grow`] adds pixels, in diameters of
+/// its object.
+pub const GROW_RADIUS: f64 = 0.75;
+/// The support plane's RANSAC seed (fixed: a frame always gets the same plane).
+const GROW_PLANE_SEED: u64 = 7;
 
 /// Blobs with fewer pixels keep SegNet's labels ([`SegNetSegmenter::blobs`]).
 pub const BLOB_MIN_PIXELS: usize = 100;
@@ -802,6 +858,9 @@ impl Segmenter for SegNetSegmenter<'_> {
                 let mask = if self.raw { mask } else { clean_segnet_mask(&mask, frame, info.diameter) };
                 masks.push(ObjectMask { class, mask });
             }
+        }
+        if self.grow && !self.raw {
+            self.complete(frame, &labels, &mut masks)?;
         }
         Ok(masks)
     }
@@ -962,6 +1021,59 @@ mod tests {
     /// a small SegNet makes between look-alike classes) the egg box's mask gains the glue half
     /// back, and no pixel of another object.
     #[cfg(not(target_arch = "wasm32"))]
+    #[test]
+    fn growth_gives_back_the_part_of_an_object_labelled_background() {
+        let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let bytes = std::fs::read(root.join("models/default.mfb")).expect("models/default.mfb");
+        let est = Estimator::from_bundle(&Bundle::from_bytes(&bytes).unwrap(), Device::flex()).unwrap();
+        let dir = root.join("samples/synt-000003-000007");
+        let read = |f: &str| std::fs::read(dir.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+        let (k, scale) = crate::camera::parse_intrinsics_json(&String::from_utf8(read("camera.json")).unwrap(), None).unwrap();
+        let rgb = crate::frame::RgbImage::decode(&read("rgb.png")).unwrap();
+        let depth = crate::frame::DepthImage::decode_png(&read("depth.png"), scale.unwrap() as f32 / 1000.0).unwrap();
+        let frame = RgbdFrame::new(rgb, depth, k).unwrap();
+        let (w, h) = (frame.width() as usize, frame.height() as usize);
+        let annotated: Vec<i64> = image::load_from_memory(&read("label.png")).unwrap().to_luma8().into_raw().into_iter().map(i64::from).collect();
+        assert_eq!(annotated.len(), w * h);
+        // The egg box's left half labelled background, as a small SegNet does with pale surfaces.
+        let eggbox = est.classes().iter().find(|c| c.name == "eggbox").map(|c| c.label as i64).unwrap();
+        let egg: Vec<usize> = (0..w * h).filter(|&i| annotated[i] == eggbox).collect();
+        assert!(egg.len() > 2000, "the sample shows the egg box ({} pixels)", egg.len());
+        let mut cols: Vec<usize> = egg.iter().map(|&i| i % w).collect();
+        cols.sort_unstable();
+        let mid = cols[cols.len() / 2];
+        let mut split = annotated.clone();
+        let removed: Vec<usize> = egg.iter().copied().filter(|&i| i % w < mid).collect();
+        for &i in &removed {
+            split[i] = 0;
+        }
+        let mut masks: Vec<ObjectMask> = Vec::new();
+        for (class, info) in est.classes().iter().enumerate() {
+            let data: Vec<u8> = split.iter().map(|&l| if l == info.label as i64 { 255 } else { 0 }).collect();
+            if data.iter().any(|&v| v != 0) {
+                masks.push(ObjectMask { class, mask: Mask::new(w, h, data).unwrap() });
+            }
+        }
+        let before: Vec<Vec<u8>> = masks.iter().map(|m| m.mask.data().to_vec()).collect();
+        let seg = est.segmenter().unwrap().grow(true);
+        seg.complete(&frame, &split, &mut masks).unwrap();
+        let egg_class = est.classes().iter().position(|c| c.label as i64 == eggbox).unwrap();
+        for (m, old) in masks.iter().zip(&before) {
+            let label = est.classes()[m.class].label as i64;
+            let added: Vec<usize> = (0..w * h).filter(|&i| m.mask.data()[i] != 0 && old[i] == 0).collect();
+            assert!(old.iter().zip(m.mask.data()).all(|(&o, &n)| o == 0 || n != 0), "masks only gain pixels");
+            let own = added.iter().filter(|&&i| annotated[i] == label).count();
+            if m.class == egg_class {
+                let back = removed.iter().filter(|&&i| m.mask.data()[i] != 0).count();
+                assert!(back as f64 > 0.9 * removed.len() as f64, "the egg box regains {back} of its {} pixels", removed.len());
+                assert!(own as f64 >= 0.97 * added.len() as f64, "{own} of the egg box's {} added pixels are its own", added.len());
+            } else {
+                // Complete masks gain at most a rim of their own depth edge.
+                assert!(added.len() - own < 100 && (added.len() as f64) < 0.05 * old.iter().filter(|&&v| v != 0).count() as f64, "{}: {own} own of {} added", est.classes()[m.class].name, added.len());
+            }
+        }
+    }
+
     #[test]
     fn blobs_rejoin_an_object_split_between_classes() {
         let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));

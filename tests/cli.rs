@@ -195,6 +195,18 @@ fn sample_is_the_main_job() {
         let (a, b) = (translations(&v), translations(&mean));
         assert_eq!(a.len(), b.len());
         assert!(a.iter().zip(&b).all(|(x, y)| x != y), "--vote mean left a pose unchanged");
+        // `--segnet`: the model's own SegNet instead of the annotated masks, which is what the
+        // `--segnet-*` options act on. With the options the demo page turns on, every verified
+        // sample is still posed right from its RGB-D alone.
+        let segnet = run(&["--segnet", "--vote", "mean", "--icp", "30", "--hypotheses", "8", "--segnet-blobs", "--segnet-grow"]);
+        for s in segnet["samples"].as_array().unwrap() {
+            assert_eq!(s["masks"], "SegNet", "{}", s["sample"]);
+            if verified.contains(&&s["sample"]) {
+                for o in s["objects"].as_array().unwrap() {
+                    assert_eq!(o["pass"], true, "SegNet masks: sample {}: {o}", s["sample"]);
+                }
+            }
+        }
         let bad = bin().args(["sample", "--vote", "median"]).output().unwrap();
         assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("most-confident, mean"));
     } else {

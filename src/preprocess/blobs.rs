@@ -20,7 +20,7 @@ fn valid(d: f32) -> bool {
 
 /// Whether neighbouring readings `a` and `b` are one surface (a missing reading joins anything:
 /// the labels alone decide there).
-fn continuous(a: f32, b: f32) -> bool {
+pub(crate) fn continuous(a: f32, b: f32) -> bool {
     if !valid(a) || !valid(b) {
         return true;
     }

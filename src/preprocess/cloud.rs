@@ -131,6 +131,18 @@ pub fn frame_points(depth: &[f32], width: usize, intrinsics: &Intrinsics, pixels
     }
 }
 
+/// The camera-frame point (metres) of frame pixel `i` (row-major, `width` wide) of the metric
+/// `depth`, as [`backproject`] computes it; `None` without a reading there.
+pub fn pixel_point(depth: &[f32], width: usize, intrinsics: &Intrinsics, i: usize) -> Option<[f32; 3]> {
+    let z = *depth.get(i)?;
+    if !(z.is_finite() && z > 0.0) || width == 0 {
+        return None;
+    }
+    let (u, v) = ((i % width) as f32, (i / width) as f32);
+    let (fx, fy, cx, cy) = (intrinsics.fx as f32, intrinsics.fy as f32, intrinsics.cx as f32, intrinsics.cy as f32);
+    Some([(u - cx) * z / fx, (v - cy) * z / fy, z])
+}
+
 /// The coordinate-wise median of `points` (the upper one of an even count); `None` for none.
 pub fn coordinate_median(points: &[[f32; 3]]) -> Option<[f32; 3]> {
     if points.is_empty() {

@@ -6,6 +6,7 @@ pub mod bbox;
 pub mod blobs;
 pub mod cloud;
 pub mod crop;
+pub mod grow;
 pub mod mask;
 
 pub use bbox::{BBox, linemod_bbox, linemod_mask_to_bbox, ycb_bbox};

@@ -121,6 +121,22 @@ if (HAS_DEFAULT) {
     }
   });
 
+  test('default model\'s SegNet with segnetGrow on every verified sample: masks only gain pixels, some gain, no object is lost', async () => {
+    let gained = 0;
+    for (const s of SAMPLES) {
+      const sample = loadSample(s.dir);
+      const plain = await estimate(sample.frame, { backend: 'cpu' }, { masks: 'segnet', refineIterations: 0, poseVote: 'mean' });
+      const grown = await estimate(sample.frame, { backend: 'cpu' }, { masks: 'segnet', refineIterations: 0, poseVote: 'mean', segnetGrow: true });
+      for (const p of plain.objects) {
+        const g = grown.objects.find((o) => o.classId === p.classId);
+        assert.ok(g, `${s.dir}: ${p.label} lost with segnetGrow`);
+        assert.ok(g.maskPixels >= p.maskPixels, `${s.dir} ${p.label}: ${p.maskPixels} -> ${g.maskPixels} mask pixels`);
+        gained += g.maskPixels - p.maskPixels;
+      }
+    }
+    assert.ok(gained > 0, 'segnetGrow added no pixel on any sample');
+  });
+
   test("default model with poseVote 'mean' on every verified sample: other poses, and every object still passes", async (t) => {
     for (const s of SAMPLES) {
       const sample = loadSample(s.dir);

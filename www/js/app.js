@@ -619,7 +619,7 @@ async function runEstimate() {
   const poseHypotheses = state.bundle?.meshes.size ? Math.max(1, Math.min(17, Math.round(Number($('hypotheses').value) || 1))) : 1;
   // So are the depth blobs' candidate classes.
   const segnetBlobs = Boolean(state.bundle?.meshes.size) && $('segnet-blobs').checked;
-  const options = { refineIterations: refine, icpIterations: icp, poseVote, poseHypotheses, segnetFlip: $('segnet-flip').checked, segnetBlobs };
+  const options = { refineIterations: refine, icpIterations: icp, poseVote, poseHypotheses, segnetFlip: $('segnet-flip').checked, segnetBlobs, segnetGrow: $('segnet-grow').checked };
   if (labels) options.masks = { labels: labels.data, width: labels.width, height: labels.height };
   $('stage-busy-text').textContent = `Estimating on ${est.backend === 'webgpu' ? 'WebGPU' : 'the CPU'}…`;
   const t0 = performance.now();
