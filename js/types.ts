@@ -268,7 +268,7 @@ export interface EstimateOptions {
    * support plane (the table, found in the depth) and within 0.75 of the object's diameter of
    * the mask's centre, in no other object's mask. A small SegNet leaves pale or shadowed parts
    * of an object unlabelled; their depth still joins the labelled part, the table's does not.
-   * Needs no meshes; a few milliseconds per frame. Default false; no effect when you supply
+   * Needs no meshes; about 12 ms per frame on a 2-core machine. Default false; no effect when you supply
    * `masks`.
    */
   segnetGrow?: boolean;
