@@ -266,7 +266,8 @@ export interface EstimateOptions {
    * Not part of MaskedFusion. Each SegNet mask also gains the pixels that SegNet labelled
    * background but whose depth continues the mask's surface: touching it, off the frame's
    * support plane (the table, found in the depth) and within 0.75 of the object's diameter of
-   * the mask's centre, in no other object's mask. A small SegNet leaves pale or shadowed parts
+   * the mask's centre, in no other object's mask (pixels of the mask's own class that the
+   * clean-up cut off join too). A small SegNet leaves pale or shadowed parts
    * of an object unlabelled; their depth still joins the labelled part, the table's does not.
    * Needs no meshes; about 12 ms per frame on a 2-core machine. Default false; no effect when you supply
    * `masks`.

@@ -578,7 +578,8 @@ impl SegNetSegmenter<'_> {
 
     /// `true`: after the clean-up, each class's mask gains the pixels that continue its surface
     /// through depth ([`preprocess::grow::grow_mask`]): 8-connected to it with continuous depth,
-    /// labelled background by SegNet and in no other mask, off the frame's support plane
+    /// in no other mask, labelled background by SegNet (or with the mask's own label, where the
+    /// clean-up dropped a fragment of its class that the depth joins back), off the frame's support plane
     /// ([`preprocess::grow::support_plane`], the table; without one, depth alone bounds the
     /// growth) and within [`GROW_RADIUS`] of the object's diameter from the mask's median point.
     /// A small SegNet labels the pale or shadowed parts of an object as background; their depth
@@ -598,13 +599,17 @@ impl SegNetSegmenter<'_> {
         let plane = preprocess::grow::support_plane(depth, w, k, GROW_PLANE_SEED);
         let classes = &self.estimator.classes;
         let mut claimed: Vec<bool> = labels.iter().map(|&l| classes.iter().any(|c| c.label as i64 == l)).collect();
+        let mut in_mask = vec![false; w * h];
         for m in masks.iter() {
-            for (c, &v) in claimed.iter_mut().zip(m.mask.data()) {
+            for ((c, x), &v) in claimed.iter_mut().zip(in_mask.iter_mut()).zip(m.mask.data()) {
                 *c |= v != 0;
+                *x |= v != 0;
             }
         }
         for m in masks.iter_mut() {
-            let free: Vec<bool> = claimed.iter().map(|c| !c).collect();
+            let label = classes[m.class].label as i64;
+            // Background pixels, and pixels of its own label that the clean-up dropped.
+            let free: Vec<bool> = (0..w * h).map(|i| !in_mask[i] && (!claimed[i] || labels[i] == label)).collect();
             let radius = (GROW_RADIUS * classes[m.class].diameter) as f32;
             let added = preprocess::grow::grow_mask(m.mask.data(), &free, depth, w, k, plane.as_ref(), radius);
             if added.is_empty() {
@@ -614,6 +619,7 @@ impl SegNetSegmenter<'_> {
             for i in added {
                 data[i] = 255;
                 claimed[i] = true;
+                in_mask[i] = true;
             }
             m.mask = Mask::new(w, h, data)?;
         }
@@ -1016,13 +1022,10 @@ mod tests {
         assert!(ahead < -0.2, "{ahead}");
     }
 
-    /// The blob regrouping on a rendered sample with the default model: with the egg box's
-    /// annotated pixels split between egg box and glue bottle (left half glue, the kind of split
-    /// a small SegNet makes between look-alike classes) the egg box's mask gains the glue half
-    /// back, and no pixel of another object.
+    /// The default model (with its meshes), the rendered sample `synt-000003-000007` and its
+    /// annotated label image.
     #[cfg(not(target_arch = "wasm32"))]
-    #[test]
-    fn growth_gives_back_the_part_of_an_object_labelled_background() {
+    fn default_model_on_a_sample() -> (Vec<u8>, Estimator, RgbdFrame, Vec<i64>) {
         let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
         let bytes = std::fs::read(root.join("models/default.mfb")).expect("models/default.mfb");
         let est = Estimator::from_bundle(&Bundle::from_bytes(&bytes).unwrap(), Device::flex()).unwrap();
@@ -1032,10 +1035,23 @@ mod tests {
         let rgb = crate::frame::RgbImage::decode(&read("rgb.png")).unwrap();
         let depth = crate::frame::DepthImage::decode_png(&read("depth.png"), scale.unwrap() as f32 / 1000.0).unwrap();
         let frame = RgbdFrame::new(rgb, depth, k).unwrap();
-        let (w, h) = (frame.width() as usize, frame.height() as usize);
         let annotated: Vec<i64> = image::load_from_memory(&read("label.png")).unwrap().to_luma8().into_raw().into_iter().map(i64::from).collect();
-        assert_eq!(annotated.len(), w * h);
-        // The egg box's left half labelled background, as a small SegNet does with pale surfaces.
+        assert_eq!(annotated.len(), (frame.width() * frame.height()) as usize);
+        (bytes, est, frame, annotated)
+    }
+
+    /// Depth growth on a rendered sample with the default model: with the left half of the egg
+    /// box out of its mask (an inner band labelled background, the rest a cut-off fragment of
+    /// its own label) the mask gains that half back, and the complete masks of the other
+    /// objects gain no more than a rim.
+    #[cfg(not(target_arch = "wasm32"))]
+    #[test]
+    fn growth_gives_back_the_part_of_an_object_labelled_background() {
+        let (_, est, frame, annotated) = default_model_on_a_sample();
+        let (w, h) = (frame.width() as usize, frame.height() as usize);
+        // The egg box's left half out of its mask: its inner band labelled background, as a small
+        // SegNet does with pale surfaces, the rest still labelled egg box but cut off by that band
+        // (the fragment the clean-up's largest-blob rule drops).
         let eggbox = est.classes().iter().find(|c| c.name == "eggbox").map(|c| c.label as i64).unwrap();
         let egg: Vec<usize> = (0..w * h).filter(|&i| annotated[i] == eggbox).collect();
         assert!(egg.len() > 2000, "the sample shows the egg box ({} pixels)", egg.len());
@@ -1045,11 +1061,15 @@ mod tests {
         let mut split = annotated.clone();
         let removed: Vec<usize> = egg.iter().copied().filter(|&i| i % w < mid).collect();
         for &i in &removed {
-            split[i] = 0;
+            if i % w + 8 >= mid {
+                split[i] = 0;
+            }
         }
+        let fragment = removed.iter().filter(|&&i| split[i] == eggbox).count();
+        assert!(fragment > 300, "a cut-off fragment keeps its label ({fragment} of {} pixels)", removed.len());
         let mut masks: Vec<ObjectMask> = Vec::new();
         for (class, info) in est.classes().iter().enumerate() {
-            let data: Vec<u8> = split.iter().map(|&l| if l == info.label as i64 { 255 } else { 0 }).collect();
+            let data: Vec<u8> = (0..w * h).map(|i| if split[i] == info.label as i64 && !(split[i] == eggbox && i % w < mid) { 255 } else { 0 }).collect();
             if data.iter().any(|&v| v != 0) {
                 masks.push(ObjectMask { class, mask: Mask::new(w, h, data).unwrap() });
             }
@@ -1074,20 +1094,15 @@ mod tests {
         }
     }
 
+    /// The blob regrouping on a rendered sample with the default model: with the egg box's
+    /// annotated pixels split between egg box and glue bottle (left half glue, the kind of split
+    /// a small SegNet makes between look-alike classes) the egg box's mask gains the glue half
+    /// back, and no pixel of another object.
+    #[cfg(not(target_arch = "wasm32"))]
     #[test]
     fn blobs_rejoin_an_object_split_between_classes() {
-        let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-        let bytes = std::fs::read(root.join("models/default.mfb")).expect("models/default.mfb");
-        let est = Estimator::from_bundle(&Bundle::from_bytes(&bytes).unwrap(), Device::flex()).unwrap();
-        let dir = root.join("samples/synt-000003-000007");
-        let read = |f: &str| std::fs::read(dir.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
-        let (k, scale) = crate::camera::parse_intrinsics_json(&String::from_utf8(read("camera.json")).unwrap(), None).unwrap();
-        let rgb = crate::frame::RgbImage::decode(&read("rgb.png")).unwrap();
-        let depth = crate::frame::DepthImage::decode_png(&read("depth.png"), scale.unwrap() as f32 / 1000.0).unwrap();
-        let frame = RgbdFrame::new(rgb, depth, k).unwrap();
+        let (bytes, est, frame, annotated) = default_model_on_a_sample();
         let (w, h) = (frame.width() as usize, frame.height() as usize);
-        let annotated: Vec<i64> = image::load_from_memory(&read("label.png")).unwrap().to_luma8().into_raw().into_iter().map(i64::from).collect();
-        assert_eq!(annotated.len(), w * h);
         let label_of = |name: &str| est.classes().iter().find(|c| c.name == name).map(|c| c.label as i64).unwrap();
         let (eggbox, glue) = (label_of("eggbox"), label_of("glue"));
         let egg: Vec<usize> = (0..w * h).filter(|&i| annotated[i] == eggbox).collect();

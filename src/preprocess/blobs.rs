@@ -27,6 +27,16 @@ pub(crate) fn continuous(a: f32, b: f32) -> bool {
     (a - b).abs() <= DEPTH_STEP_M.max(DEPTH_STEP_SHARE * a.min(b))
 }
 
+/// The 8-connected neighbours of pixel `i` of a row-major `width × height` image, in row-major
+/// order.
+pub(crate) fn neighbours8(i: usize, width: usize, height: usize) -> impl Iterator<Item = usize> {
+    let (r, c) = ((i / width) as i64, (i % width) as i64);
+    (-1..=1i64).flat_map(move |dr| (-1..=1i64).map(move |dc| (r + dr, c + dc))).filter_map(move |(rr, cc)| {
+        let inside = rr >= 0 && cc >= 0 && rr < height as i64 && cc < width as i64 && (rr, cc) != (r, c);
+        inside.then(|| rr as usize * width + cc as usize)
+    })
+}
+
 /// The 8-connected components of the `foreground` pixels (row-major `width × height`), two
 /// neighbours joined only where their `depth` (metres; 0 or non-finite = no reading) is
 /// continuous ([`DEPTH_STEP_M`], [`DEPTH_STEP_SHARE`]). Each component lists its pixel indices
@@ -49,18 +59,10 @@ pub fn depth_blobs(foreground: &[bool], depth: &[f32], width: usize, height: usi
         let mut blob = Vec::new();
         while let Some(i) = stack.pop() {
             blob.push(i);
-            let (r, c) = ((i / width) as i64, (i % width) as i64);
-            for dr in -1..=1i64 {
-                for dc in -1..=1i64 {
-                    let (rr, cc) = (r + dr, c + dc);
-                    if (dr, dc) == (0, 0) || rr < 0 || cc < 0 || rr >= height as i64 || cc >= width as i64 {
-                        continue;
-                    }
-                    let j = rr as usize * width + cc as usize;
-                    if foreground[j] && !seen[j] && continuous(depth[i], depth[j]) {
-                        seen[j] = true;
-                        stack.push(j);
-                    }
+            for j in neighbours8(i, width, height) {
+                if foreground[j] && !seen[j] && continuous(depth[i], depth[j]) {
+                    seen[j] = true;
+                    stack.push(j);
                 }
             }
         }

@@ -7,7 +7,7 @@
 //! off that plane that touch the mask in the image and in depth, near enough to it for the
 //! object's size, are most likely the rest of it ([`grow_mask`]).
 
-use super::blobs::continuous;
+use super::blobs::{continuous, neighbours8};
 use super::cloud::{coordinate_median, frame_points, pixel_point};
 use super::crop::SplitMix64;
 use crate::camera::Intrinsics;
@@ -111,29 +111,21 @@ pub fn grow_mask(mask: &[u8], free: &[bool], depth: &[f32], width: usize, k: &In
     let mut stack: Vec<usize> = (0..n).filter(|&i| mask[i] != 0).collect();
     let mut added = Vec::new();
     while let Some(i) = stack.pop() {
-        let (r, c) = ((i / width) as i64, (i % width) as i64);
-        for dr in -1..=1i64 {
-            for dc in -1..=1i64 {
-                let (rr, cc) = (r + dr, c + dc);
-                if (dr, dc) == (0, 0) || rr < 0 || cc < 0 || rr >= height as i64 || cc >= width as i64 {
-                    continue;
-                }
-                let j = rr as usize * width + cc as usize;
-                if state[j] != 0 || mask[j] != 0 {
-                    continue;
-                }
-                // Continuity needs both readings here: the mask's own holes do not join.
-                let di = depth[i];
-                if !(di.is_finite() && di > 0.0) || !continuous(di, depth[j]) {
-                    continue;
-                }
-                if admissible(j) {
-                    state[j] = 2;
-                    added.push(j);
-                    stack.push(j);
-                } else {
-                    state[j] = 1;
-                }
+        // Continuity needs both readings here: the mask's own holes do not join.
+        let di = depth[i];
+        if !(di.is_finite() && di > 0.0) {
+            continue;
+        }
+        for j in neighbours8(i, width, height) {
+            if state[j] != 0 || mask[j] != 0 || !continuous(di, depth[j]) {
+                continue;
+            }
+            if admissible(j) {
+                state[j] = 2;
+                added.push(j);
+                stack.push(j);
+            } else {
+                state[j] = 1;
             }
         }
     }
