@@ -79,6 +79,9 @@ pub struct Report {
     /// masks, SegNet's false detections (a class the frame does not show); 0 with annotated masks.
     #[serde(default)]
     pub false_positives: usize,
+    /// Those false detections one by one (what a confidence or mask-size threshold would drop).
+    #[serde(default)]
+    pub false_detections: Vec<Detection>,
     /// With the pipeline's masks: where each class's annotated pixels went; `None` with
     /// annotated masks.
     #[serde(default)]
@@ -95,6 +98,17 @@ pub struct SegConfusion {
     /// the segmenter's mask of class `k` (where masks overlap, as with `segnet_blobs`, the first
     /// such class in the model's order); column n: in no mask.
     pub pixels: Vec<Vec<u64>>,
+}
+
+/// A pose of a class the frame does not show (see [`Report::false_positives`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Detection {
+    pub frame: String,
+    pub obj_id: u32,
+    /// The pose's confidence ([`crate::pipeline::ObjectPose::confidence`]).
+    pub confidence: f32,
+    /// The segmenter's mask pixels.
+    pub mask_pixels: usize,
 }
 
 /// One evaluated object instance.
@@ -116,6 +130,11 @@ pub struct Instance {
     /// classes the raw angle, not reduced by the symmetry); `None` when no pose was produced.
     #[serde(default)]
     pub rot_err_deg: Option<f64>,
+    /// The pose's confidence and its mask's pixels; `None` when no pose was produced.
+    #[serde(default)]
+    pub confidence: Option<f32>,
+    #[serde(default)]
+    pub mask_pixels: Option<usize>,
 }
 
 /// An `f64` that JSON writes as `null` when it is `NaN`.
@@ -339,6 +358,7 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
     let mut frames = 0usize;
     let mut instances = Vec::new();
     let mut false_positives = 0usize;
+    let mut false_detections = Vec::new();
     let mut confusion = Vec::new();
     let mut cache = None;
     for f in dataset.frames()? {
@@ -399,13 +419,16 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
             }
             // Any annotated instance of a class counts as its presence, however little of it shows.
             let present: Vec<usize> = sample.objects.iter().filter_map(|o| ids.iter().position(|&id| id == o.obj_id)).collect();
-            false_positives += result.objects.iter().filter(|o| !present.contains(&o.class_index)).count();
             let frame_name = dataset.frame_name(f);
+            for o in result.objects.iter().filter(|o| !present.contains(&o.class_index)) {
+                false_positives += 1;
+                false_detections.push(Detection { frame: frame_name.clone(), obj_id: o.obj_id, confidence: o.confidence, mask_pixels: o.mask_pixels });
+            }
             for (c, gt) in &wanted {
                 let acc = &mut per[*c];
                 let pts = &points[*c];
                 let est = result.objects.iter().find(|o| o.class_index == *c);
-                let mut instance = Instance { frame: frame_name.clone(), obj_id: gt.obj_id, err_m: None, adds_m: None, pass_01d: false, trans_err_m: None, rot_err_deg: None };
+                let mut instance = Instance { frame: frame_name.clone(), obj_id: gt.obj_id, err_m: None, adds_m: None, pass_01d: false, trans_err_m: None, rot_err_deg: None, confidence: None, mask_pixels: None };
                 match est {
                     Some(e) => {
                         let symmetric = classes[*c].symmetric;
@@ -422,7 +445,7 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
                         if !symmetric {
                             acc.rot.push(rot);
                         }
-                        instance = Instance { err_m: Some(lm), adds_m: Some(adds), pass_01d: pass, trans_err_m: Some(trans), rot_err_deg: Some(rot), ..instance };
+                        instance = Instance { err_m: Some(lm), adds_m: Some(adds), pass_01d: pass, trans_err_m: Some(trans), rot_err_deg: Some(rot), confidence: Some(e.confidence), mask_pixels: Some(e.mask_pixels), ..instance };
                     }
                     None => {
                         acc.add_pass.push(false);
@@ -467,6 +490,7 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
         curve_mm,
         instances,
         false_positives,
+        false_detections,
         seg_confusion: (!confusion.is_empty()).then(|| SegConfusion { classes: classes.iter().map(|c| c.name.clone()).collect(), pixels: confusion }),
     })
 }
@@ -646,7 +670,7 @@ mod tests {
         assert!((r.mean_err_m - (0.053 / 3.0)).abs() < 1e-12);
         // AUC: same as the metric on the raw distances (∞ = failure).
         assert!((r.auc_adds - metrics::vocap_auc(&[0.0, 0.01, f64::INFINITY, 0.03], 0.1)).abs() < 1e-12);
-        let report = Report { dataset: "d".into(), masks: MaskSource::Gt, frames: 1, objects: vec![r.clone()], overall: r, ms: BTreeMap::new(), curve_mm: vec![0.0; 101], instances: vec![], false_positives: 0, seg_confusion: None };
+        let report = Report { dataset: "d".into(), masks: MaskSource::Gt, frames: 1, objects: vec![r.clone()], overall: r, ms: BTreeMap::new(), curve_mm: vec![0.0; 101], instances: vec![], false_positives: 0, false_detections: vec![], seg_confusion: None };
         assert!(report.markdown().contains("| x | 4 | 50.0 % |"));
         assert!(report.markdown().contains("| 17.7 | 4.0 | 7.0 | 1 |"), "{}", report.markdown());
     }
