@@ -337,7 +337,14 @@ impl Estimator {
     /// current thread (native CPU backends).
     #[cfg(not(target_arch = "wasm32"))]
     pub fn segment_blocking(&self, frame: &RgbdFrame) -> Result<Vec<ObjectMask>> {
-        let segmenter = self.segmenter()?;
+        self.segment_blocking_with(frame, &EstimateOptions::default())
+    }
+
+    /// [`Self::segment_blocking`] with the SegNet stage's `options` (`segnet_flip`,
+    /// `segnet_blobs`, `segnet_grow`; [`Self::segmenter_for`]).
+    #[cfg(not(target_arch = "wasm32"))]
+    pub fn segment_blocking_with(&self, frame: &RgbdFrame, options: &EstimateOptions) -> Result<Vec<ObjectMask>> {
+        let segmenter = self.segmenter_for(options)?;
         futures_lite::future::block_on(Scoped::new(self.convs.clone(), segmenter.segment(frame)))
     }
 

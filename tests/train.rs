@@ -438,7 +438,10 @@ fn posenet_examples_can_take_the_bundles_own_segnet_masks() {
     };
     let (mut plain, mut seg, mut never) =
         (open(), open().with_segnet_masks(&bundle, 1.0, 0.0).unwrap(), open().with_segnet_masks(&bundle, 1.0, 1.0).unwrap());
-    let mut from_segnet = 0;
+    // With `segnet_grow` the examples take the grown masks, as the pipeline makes them then.
+    let mut grown = open().with_segnet_masks(&bundle, 1.0, 0.0).unwrap().with_segnet_grow(true);
+    let grow = maskedfusion::pipeline::EstimateOptions { segnet_grow: true, ..Default::default() };
+    let (mut from_segnet, mut beyond) = (0, 0);
     for item in plain.items.clone() {
         let sample = scene.sample(item.image_id).unwrap();
         let frame = sample.frame().unwrap();
@@ -454,6 +457,14 @@ fn posenet_examples_can_take_the_bundles_own_segnet_masks() {
         let a = plain.example(item, &header, &Augment::NONE, &mut advanced()).unwrap();
         let b = seg.example(item, &header, &Augment::NONE, &mut SplitMix64::new(4)).unwrap();
         let c = never.example(item, &header, &Augment::NONE, &mut SplitMix64::new(4)).unwrap();
+        let g = grown.example(item, &header, &Augment::NONE, &mut SplitMix64::new(4)).unwrap();
+        let grown_mask = estimator.segment_blocking_with(&frame, &grow).unwrap().into_iter().find(|m| m.class == class).map(|m| postprocess(&m.mask));
+        if let (Some(g), Some(m)) = (&g, &grown_mask) {
+            assert_eq!(inside(m, &g.points, frame.intrinsics()), g.points.len() / 3, "object {} grown SegNet example", object.obj_id);
+            if let Some(plain) = &segnet_mask {
+                beyond += (inside(plain, &g.points, frame.intrinsics()) < g.points.len() / 3) as usize;
+            }
+        }
         // An IoU floor of 1 is never met by a SegNet mask: the annotated example.
         if let (Some(a), Some(c)) = (&a, &c) {
             assert_eq!((&a.points, &a.mask, &a.choose), (&c.points, &c.mask, &c.choose));
@@ -475,4 +486,5 @@ fn posenet_examples_can_take_the_bundles_own_segnet_masks() {
         }
     }
     assert!(from_segnet >= 2, "{from_segnet} examples took points outside the annotated masks");
+    assert!(beyond >= 1, "no grown example took a point beyond the plain SegNet mask");
 }

@@ -67,6 +67,9 @@ pub struct PoseTrainConfig {
     /// Smallest IoU with the annotated mask for a SegNet mask to be used (below it, or without a
     /// mask of the class, the example keeps its annotated or ragged mask).
     pub segnet_min_iou: f32,
+    /// Those SegNet masks with the depth growth ([`crate::pipeline::SegNetSegmenter::grow`]), as
+    /// the pipeline makes them with `segnet_grow`.
+    pub segnet_grow: bool,
 }
 
 impl Default for PoseTrainConfig {
@@ -91,6 +94,7 @@ impl Default for PoseTrainConfig {
             refine_epochs: 10,
             segnet_masks: 0.0,
             segnet_min_iou: 0.3,
+            segnet_grow: false,
         }
     }
 }
@@ -389,6 +393,8 @@ struct SegNetMasks {
     estimator: crate::pipeline::Estimator,
     share: f32,
     min_iou: f32,
+    /// The SegNet stage's options (the depth growth or not).
+    options: crate::pipeline::EstimateOptions,
     masks: Option<((usize, u32), Vec<crate::pipeline::ObjectMask>)>,
 }
 
@@ -419,7 +425,7 @@ impl PoseData {
             if seg.share > 0.0 && rng.next_f64() < seg.share as f64 {
                 if seg.masks.as_ref().is_none_or(|(k, _)| *k != key) {
                     let frame = sample.frame()?;
-                    seg.masks = Some((key, seg.estimator.segment_blocking(&frame)?));
+                    seg.masks = Some((key, seg.estimator.segment_blocking_with(&frame, &seg.options)?));
                 }
                 let predicted = seg.masks.as_ref().and_then(|(_, masks)| masks.iter().find(|m| m.class == c));
                 if let Some(m) = predicted.filter(|m| crate::eval::mask_iou(Some(&m.mask), &[&object.mask]) >= seg.min_iou as f64) {
@@ -440,8 +446,17 @@ impl PoseData {
         if !estimator.has_segnet() {
             return Err(Error::InvalidArgument("segnet_masks needs an init bundle with a SegNet".into()));
         }
-        self.segnet = Some(SegNetMasks { estimator, share, min_iou, masks: None });
+        self.segnet = Some(SegNetMasks { estimator, share, min_iou, options: crate::pipeline::EstimateOptions::default(), masks: None });
         Ok(self)
+    }
+
+    /// With `grow`, the SegNet masks of [`Self::with_segnet_masks`] get the depth growth
+    /// ([`PoseTrainConfig::segnet_grow`]); no effect without them.
+    pub fn with_segnet_grow(mut self, grow: bool) -> Self {
+        if let Some(seg) = self.segnet.as_mut() {
+            seg.options.segnet_grow = grow;
+        }
+        self
     }
 }
 
@@ -459,7 +474,7 @@ pub fn train_posenet(config: &PoseTrainConfig, out: &Path, progress: bool) -> Re
     let mut data = PoseData::open(&config.data, &config.objects, &header, config.model_points, config.min_visib)?;
     if config.segnet_masks != 0.0 {
         // Negative or NaN shares reach the range check there.
-        data = data.with_segnet_masks(&run.bundle()?, config.segnet_masks, config.segnet_min_iou)?;
+        data = data.with_segnet_masks(&run.bundle()?, config.segnet_masks, config.segnet_min_iou)?.with_segnet_grow(config.segnet_grow);
     }
     let per_epoch = config.max_items_per_epoch.map_or(data.items.len(), |m| m.min(data.items.len()));
     while run.state.epoch < config.epochs {
