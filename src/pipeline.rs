@@ -1047,6 +1047,19 @@ mod tests {
         (bytes, est, frame, annotated)
     }
 
+    /// The egg box's label in `est`, its annotated pixels of the `w`-wide label image and their
+    /// median column (the split between its halves).
+    #[cfg(not(target_arch = "wasm32"))]
+    fn egg_box_pixels(est: &Estimator, annotated: &[i64], w: usize) -> (i64, Vec<usize>, usize) {
+        let eggbox = est.classes().iter().find(|c| c.name == "eggbox").map(|c| c.label as i64).unwrap();
+        let egg: Vec<usize> = (0..annotated.len()).filter(|&i| annotated[i] == eggbox).collect();
+        assert!(egg.len() > 2000, "the sample shows the egg box ({} pixels)", egg.len());
+        let mut cols: Vec<usize> = egg.iter().map(|&i| i % w).collect();
+        cols.sort_unstable();
+        let mid = cols[cols.len() / 2];
+        (eggbox, egg, mid)
+    }
+
     /// Depth growth on a rendered sample with the default model: with the left half of the egg
     /// box out of its mask (an inner band labelled background, the rest a cut-off fragment of
     /// its own label) the mask gains that half back, and the complete masks of the other
@@ -1059,12 +1072,7 @@ mod tests {
         // The egg box's left half out of its mask: its inner band labelled background, as a small
         // SegNet does with pale surfaces, the rest still labelled egg box but cut off by that band
         // (the fragment the clean-up's largest-blob rule drops).
-        let eggbox = est.classes().iter().find(|c| c.name == "eggbox").map(|c| c.label as i64).unwrap();
-        let egg: Vec<usize> = (0..w * h).filter(|&i| annotated[i] == eggbox).collect();
-        assert!(egg.len() > 2000, "the sample shows the egg box ({} pixels)", egg.len());
-        let mut cols: Vec<usize> = egg.iter().map(|&i| i % w).collect();
-        cols.sort_unstable();
-        let mid = cols[cols.len() / 2];
+        let (eggbox, egg, mid) = egg_box_pixels(&est, &annotated, w);
         let mut split = annotated.clone();
         let removed: Vec<usize> = egg.iter().copied().filter(|&i| i % w < mid).collect();
         for &i in &removed {
@@ -1110,13 +1118,8 @@ mod tests {
     fn blobs_rejoin_an_object_split_between_classes() {
         let (bytes, est, frame, annotated) = default_model_on_a_sample();
         let (w, h) = (frame.width() as usize, frame.height() as usize);
-        let label_of = |name: &str| est.classes().iter().find(|c| c.name == name).map(|c| c.label as i64).unwrap();
-        let (eggbox, glue) = (label_of("eggbox"), label_of("glue"));
-        let egg: Vec<usize> = (0..w * h).filter(|&i| annotated[i] == eggbox).collect();
-        assert!(egg.len() > 2000, "the sample shows the egg box ({} pixels)", egg.len());
-        let mut cols: Vec<usize> = egg.iter().map(|&i| i % w).collect();
-        cols.sort_unstable();
-        let mid = cols[cols.len() / 2];
+        let glue = est.classes().iter().find(|c| c.name == "glue").map(|c| c.label as i64).unwrap();
+        let (eggbox, egg, mid) = egg_box_pixels(&est, &annotated, w);
         let mut split = annotated.clone();
         for &i in &egg {
             if i % w < mid {
