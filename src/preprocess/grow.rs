@@ -93,7 +93,7 @@ pub fn grow_mask(mask: &[u8], free: &[bool], depth: &[f32], width: usize, k: &In
     // The camera's side of the plane: objects stand between it and the camera.
     let camera_side = plane.map(|p| p.offset.signum());
     let admissible = |i: usize| -> bool {
-        if !free[i] || mask[i] != 0 {
+        if !free[i] {
             return false;
         }
         let Some(p) = pixel_point(depth, width, k, i) else {
