@@ -334,6 +334,14 @@ export interface ObjectPose {
   box: PixelBox;
   /** Mask pixels (before post-processing). */
   maskPixels: number;
+  /**
+   * How well the posed model explains the frame's depth, −1..1: the share of the mask's depth
+   * points within 3 % of the object's diameter of the posed model's surface, less the share of
+   * the model's visible points that lie in front of the frame's depth. `null` when the model has
+   * no mesh of the class. A check against the depth, not a probability; it ranks right and wrong
+   * poses better than `confidence` (see the README's "How far to trust a pose").
+   */
+  depthFit: number | null;
   timings: ObjectTimings;
 }
 

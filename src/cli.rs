@@ -686,7 +686,7 @@ fn sample_command(pose: &PoseArgs, segnet: bool) -> Result<serde_json::Value> {
                     let pass = metrics::linemod_pass(err, diameter);
                     passed += pass as usize;
                     objects.push(json!({
-                        "obj_id": id, "name": name, "confidence": o.confidence, "translation_m": o.pose.translation,
+                        "obj_id": id, "name": name, "confidence": o.confidence, "depth_fit": o.depth_fit.map(|f| (f * 1e3).round() / 1e3), "translation_m": o.pose.translation,
                         "error_mm": (err * 1e4).round() / 10.0, "threshold_mm": (diameter * 1e4).round() / 100.0, "pass": pass,
                     }));
                 }

@@ -109,6 +109,9 @@ pub struct Detection {
     pub confidence: f32,
     /// The segmenter's mask pixels.
     pub mask_pixels: usize,
+    /// The pose's [`crate::pipeline::ObjectPose::depth_fit`].
+    #[serde(default)]
+    pub depth_fit: Option<f64>,
 }
 
 /// One evaluated object instance.
@@ -135,6 +138,9 @@ pub struct Instance {
     pub confidence: Option<f32>,
     #[serde(default)]
     pub mask_pixels: Option<usize>,
+    /// The pose's [`crate::pipeline::ObjectPose::depth_fit`].
+    #[serde(default)]
+    pub depth_fit: Option<f64>,
 }
 
 /// An `f64` that JSON writes as `null` when it is `NaN`.
@@ -422,13 +428,13 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
             let frame_name = dataset.frame_name(f);
             for o in result.objects.iter().filter(|o| !present.contains(&o.class_index)) {
                 false_positives += 1;
-                false_detections.push(Detection { frame: frame_name.clone(), obj_id: o.obj_id, confidence: o.confidence, mask_pixels: o.mask_pixels });
+                false_detections.push(Detection { frame: frame_name.clone(), obj_id: o.obj_id, confidence: o.confidence, mask_pixels: o.mask_pixels, depth_fit: o.depth_fit });
             }
             for (c, gt) in &wanted {
                 let acc = &mut per[*c];
                 let pts = &points[*c];
                 let est = result.objects.iter().find(|o| o.class_index == *c);
-                let mut instance = Instance { frame: frame_name.clone(), obj_id: gt.obj_id, err_m: None, adds_m: None, pass_01d: false, trans_err_m: None, rot_err_deg: None, confidence: None, mask_pixels: None };
+                let mut instance = Instance { frame: frame_name.clone(), obj_id: gt.obj_id, err_m: None, adds_m: None, pass_01d: false, trans_err_m: None, rot_err_deg: None, confidence: None, mask_pixels: None, depth_fit: None };
                 match est {
                     Some(e) => {
                         let symmetric = classes[*c].symmetric;
@@ -445,7 +451,7 @@ pub fn evaluate(estimator: &Estimator, dataset: &Dataset, name: &str, options: &
                         if !symmetric {
                             acc.rot.push(rot);
                         }
-                        instance = Instance { err_m: Some(lm), adds_m: Some(adds), pass_01d: pass, trans_err_m: Some(trans), rot_err_deg: Some(rot), confidence: Some(e.confidence), mask_pixels: Some(e.mask_pixels), ..instance };
+                        instance = Instance { err_m: Some(lm), adds_m: Some(adds), pass_01d: pass, trans_err_m: Some(trans), rot_err_deg: Some(rot), confidence: Some(e.confidence), mask_pixels: Some(e.mask_pixels), depth_fit: e.depth_fit, ..instance };
                     }
                     None => {
                         acc.add_pass.push(false);

@@ -79,7 +79,7 @@ pub struct EstimateOptions {
     /// and the poses of the next most confident points whose rotations differ
     /// ([`crate::nn::estimate::Estimate::hypotheses`]), each polished by the ICP when
     /// `icp_iterations > 0`; the one whose model best explains the observed points (minus the
-    /// model points it puts in front of the observed surface) wins. Needs the bundle's object
+    /// model points it puts in front of the frame's depth: [`ObjectPose::depth_fit`]) wins. Needs the bundle's object
     /// meshes. Not part of MaskedFusion.
     pub pose_hypotheses: usize,
     /// SegNet also sees the frame mirrored left to right and its logits are averaged over both
@@ -178,6 +178,13 @@ pub struct ObjectPose {
     /// Mask pixels before post-processing.
     pub mask_pixels: usize,
     pub timings: ObjectTimings,
+    /// How well the posed model explains the frame's depth: the share of the mask's depth points within 3 % of the object's diameter of the posed
+    /// model's surface, less the share of the model's points the camera would see in front of the
+    /// frame's depth, in −1..1; `None` when the bundle has no mesh of the class. A check of the
+    /// pose against the depth, not a probability: on held-out renders it ranks right and wrong
+    /// poses better than [`Self::confidence`] does.
+    #[serde(default)]
+    pub depth_fit: Option<f64>,
 }
 
 /// The result of one frame.
@@ -400,40 +407,47 @@ impl Estimator {
         let q = est.pose();
         let mut pose = Pose { rotation: quaternion_matrix(q.q), translation: q.t };
         let t2 = now_ms();
-        if options.icp_iterations > 0 || options.pose_hypotheses > 1 {
-            let tree = self.icp_models.get(class_index).and_then(Option::as_ref).ok_or_else(|| {
-                Error::InvalidArgument(format!(
-                    "icpIterations and poseHypotheses need the model points of {}: the bundle has no mesh of it",
-                    class.name
-                ))
-            })?;
+        let needs_model = options.icp_iterations > 0 || options.pose_hypotheses > 1;
+        let tree = self.icp_models.get(class_index).and_then(Option::as_ref);
+        if needs_model && tree.is_none() {
+            return Err(Error::InvalidArgument(format!(
+                "icpIterations and poseHypotheses need the model points of {}: the bundle has no mesh of it",
+                class.name
+            )));
+        }
+        let mut icp_ms = 0.0;
+        let mut fit = None;
+        if let Some(tree) = tree {
             let stride = valid.len().div_ceil(ICP_MAX_POINTS).max(1);
             let picked: Vec<usize> = valid.iter().step_by(stride).copied().collect();
             let observed = preprocess::backproject(&crop.depth, cw, &crop_k, &whole, &picked, DepthConvention::Metres)?;
             let observed: Vec<[f64; 3]> = observed.iter().map(|p| p.map(f64::from)).collect();
-            let icp_options = IcpOptions::for_diameter(options.icp_iterations, class.diameter);
-            let polish = |p: Pose| if options.icp_iterations > 0 { icp::refine(tree, &observed, p, &icp_options).pose } else { p };
-            pose = polish(pose);
-            if options.pose_hypotheses > 1 {
-                let depth = DepthView { depth: &crop.depth, width: cw, height: ch, k: &crop_k };
-                let score = |p: &Pose| depth_fit(tree, &observed, &depth, p, class.diameter);
-                let mut best = score(&pose);
-                // Under the paper's rule without refinement the first hypothesis is the voted
-                // pose itself: skip it rather than polish and score it twice.
-                let repeat = usize::from(options.pose_vote == PoseVote::MostConfident && est.iterations.is_empty());
-                let points = est.hypotheses.iter().skip(repeat).map(|h| Pose { rotation: quaternion_matrix(h.q), translation: h.t });
-                for start in points.take(options.pose_hypotheses - 1) {
-                    let candidate = polish(start);
-                    let s = score(&candidate);
-                    // Strictly better: on a tie the voted pose stays.
-                    if s > best {
-                        best = s;
-                        pose = candidate;
+            let frame_depth = DepthView { depth: &frame.depth().data, width: w, height: h, k };
+            if needs_model {
+                let icp_options = IcpOptions::for_diameter(options.icp_iterations, class.diameter);
+                let polish = |p: Pose| if options.icp_iterations > 0 { icp::refine(tree, &observed, p, &icp_options).pose } else { p };
+                pose = polish(pose);
+                if options.pose_hypotheses > 1 {
+                    let score = |p: &Pose| depth_fit(tree, &observed, &frame_depth, p, class.diameter);
+                    let mut best = score(&pose);
+                    // Under the paper's rule without refinement the first hypothesis is the voted
+                    // pose itself: skip it rather than polish and score it twice.
+                    let repeat = usize::from(options.pose_vote == PoseVote::MostConfident && est.iterations.is_empty());
+                    let points = est.hypotheses.iter().skip(repeat).map(|h| Pose { rotation: quaternion_matrix(h.q), translation: h.t });
+                    for start in points.take(options.pose_hypotheses - 1) {
+                        let candidate = polish(start);
+                        let s = score(&candidate);
+                        // Strictly better: on a tie the voted pose stays.
+                        if s > best {
+                            best = s;
+                            pose = candidate;
+                        }
                     }
                 }
+                icp_ms = now_ms() - t2;
             }
+            fit = Some(depth_fit(tree, &observed, &frame_depth, &pose, class.diameter));
         }
-        let icp_ms = if options.icp_iterations > 0 || options.pose_hypotheses > 1 { now_ms() - t2 } else { 0.0 };
         Ok(ObjectPose {
             class_index,
             obj_id: class.obj_id,
@@ -444,6 +458,7 @@ impl Estimator {
             bbox,
             mask_pixels: m.mask.count(),
             timings: ObjectTimings { preprocess_ms: t1 - t0, posenet_ms: est.posenet_ms, refine_ms: est.refine_ms, icp_ms },
+            depth_fit: fit,
         })
     }
 }
@@ -879,7 +894,7 @@ impl Segmenter for SegNetSegmenter<'_> {
     }
 }
 
-/// A crop's masked depth (metres, 0 = none) and its intrinsics.
+/// A depth image (metres, 0 = none) and its intrinsics.
 struct DepthView<'a> {
     depth: &'a [f32],
     width: usize,
@@ -889,8 +904,8 @@ struct DepthView<'a> {
 
 /// How well `pose` puts the model (`tree`, model frame) on the observed points: the share of
 /// `observed` within 3 % of the `diameter` of the posed model's surface, less the share of the
-/// model points that land on a pixel with depth but lie more than that in front of it (the
-/// camera would see them there, and sees something farther instead).
+/// model points that land on a pixel of `depth` with a reading but lie more than that in front
+/// of it (the camera would see them there, and sees something farther instead).
 fn depth_fit(tree: &KdTree, observed: &[[f64; 3]], depth: &DepthView<'_>, pose: &Pose, diameter: f64) -> f64 {
     fit_at(tree, observed, depth, pose, (0.03 * diameter).max(0.003))
 }
@@ -1107,6 +1122,58 @@ mod tests {
                 assert!(added.len() - own < 100 && (added.len() as f64) < 0.05 * old.iter().filter(|&&v| v != 0).count() as f64, "{}: {own} own of {} added", est.classes()[m.class].name, added.len());
             }
         }
+    }
+
+    /// The depth fit on a rendered sample with the default model: each object posed from its
+    /// annotated mask fits the depth better than any pose of a patch of the table called an
+    /// object, and without meshes there is no fit.
+    #[cfg(not(target_arch = "wasm32"))]
+    #[test]
+    fn depth_fit_ranks_the_objects_above_poses_of_the_table() {
+        let (bytes, est, frame, annotated) = default_model_on_a_sample();
+        let (w, h) = (frame.width() as usize, frame.height() as usize);
+        let depth = &frame.depth().data;
+        let mask_of = |pixels: &dyn Fn(usize) -> bool| Mask::new(w, h, (0..w * h).map(|i| if pixels(i) { 255 } else { 0 }).collect()).unwrap();
+        let objects: Vec<ObjectMask> = est
+            .classes()
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| annotated.contains(&(c.label as i64)))
+            .map(|(class, c)| ObjectMask { class, mask: mask_of(&|i| annotated[i] == c.label as i64) })
+            .collect();
+        assert!(objects.len() >= 3, "the sample shows {} objects", objects.len());
+        // 48-pixel squares of the table: no object within 16 pixels, depth at 90 % of them (the
+        // renders drop readings as a sensor does).
+        let clear = |r0: usize, c0: usize| {
+            let valid = (r0..r0 + 48).flat_map(|r| (c0..c0 + 48).map(move |c| r * w + c)).filter(|&i| depth[i] > 0.0).count();
+            (r0.saturating_sub(16)..(r0 + 64).min(h)).all(|r| (c0.saturating_sub(16)..(c0 + 64).min(w)).all(|c| annotated[r * w + c] == 0))
+                && valid * 10 >= 48 * 48 * 9
+        };
+        let squares: Vec<(usize, usize)> = (0..h - 48).step_by(48).flat_map(|r| (0..w - 48).step_by(48).map(move |c| (r, c))).filter(|&(r, c)| clear(r, c)).take(4).collect();
+        assert!(squares.len() >= 2, "the sample shows the table ({} clear squares)", squares.len());
+        let options = EstimateOptions { refine_iterations: 0, pose_vote: PoseVote::Mean, ..Default::default() };
+        let fits = |masks: Vec<ObjectMask>| -> Vec<f64> {
+            let r = est.estimate_poses_blocking(&frame, &ProvidedMasks(masks), &options).unwrap();
+            r.objects.iter().map(|o| o.depth_fit.expect("the default model has meshes")).collect()
+        };
+        let right = fits(objects.clone());
+        assert_eq!(right.len(), objects.len());
+        let mut table = Vec::new();
+        for &(r0, c0) in &squares {
+            for class in 0..est.classes().len() {
+                let square = mask_of(&|i| (r0..r0 + 48).contains(&(i / w)) && (c0..c0 + 48).contains(&(i % w)));
+                table.extend(fits(vec![ObjectMask { class, mask: square }]));
+            }
+        }
+        let worst_right = right.iter().copied().fold(f64::INFINITY, f64::min);
+        let best_table = table.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        assert!(right.iter().chain(&table).all(|f| (-1.0..=1.0).contains(f)), "fits in −1..1: {right:?} {table:?}");
+        assert!(worst_right > best_table, "objects {right:?} against table patches (best {best_table:.3})");
+        // Without meshes: no fit, and still a pose.
+        let mut bare = Estimator::from_bundle(&Bundle::from_bytes(&bytes).unwrap(), Device::flex()).unwrap();
+        bare.icp_models = vec![None; bare.classes.len()];
+        let r = bare.estimate_poses_blocking(&frame, &ProvidedMasks(objects), &options).unwrap();
+        assert!(!r.objects.is_empty() && r.objects.iter().all(|o| o.depth_fit.is_none()));
     }
 
     /// The blob regrouping on a rendered sample with the default model: with the egg box's

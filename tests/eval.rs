@@ -111,6 +111,8 @@ fn evaluates_every_visible_instance_of_lmo_dev() {
     assert!(report.false_detections.is_empty());
     // Each posed instance records its pose's confidence and its (annotated) mask's size.
     assert!(report.instances.iter().all(|i| i.confidence.is_some_and(|c| c > 0.0 && c <= 1.0) && i.mask_pixels.is_some_and(|n| n > 0)));
+    // This bundle has no meshes, so no pose has a depth fit.
+    assert!(report.instances.iter().all(|i| i.depth_fit.is_none()));
     let json = serde_json::to_value(&report).unwrap();
     for k in ["add_01d", "auc_adds", "lt_2cm", "mean_err_m", "count"] {
         assert!(json["overall"][k].is_number(), "{k}");

@@ -230,6 +230,7 @@ struct JsObject {
     #[serde(rename = "box")]
     bbox: JsBox,
     mask_pixels: usize,
+    depth_fit: Option<f64>,
     timings: crate::pipeline::ObjectTimings,
 }
 
@@ -256,6 +257,7 @@ fn to_js(r: FrameResult) -> JsResult {
             confidence: o.confidence,
             bbox: JsBox { rmin: o.bbox.rmin, rmax: o.bbox.rmax, cmin: o.bbox.cmin, cmax: o.bbox.cmax },
             mask_pixels: o.mask_pixels,
+            depth_fit: o.depth_fit,
             timings: o.timings,
         })
         .collect();

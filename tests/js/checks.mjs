@@ -68,6 +68,7 @@ export function checkPose(o) {
   assert.ok([b.rmin, b.rmax, b.cmin, b.cmax].every(Number.isInteger), `${what}: integer box`);
   assert.ok(b.rmin >= 0 && b.rmin < b.rmax && b.rmax <= HEIGHT && b.cmin >= 0 && b.cmin < b.cmax && b.cmax <= WIDTH, `${what}: box ${JSON.stringify(b)}`);
   assert.ok(Number.isInteger(o.maskPixels) && o.maskPixels > 0, `${what}: maskPixels`);
+  assert.ok(o.depthFit === null || (Number.isFinite(o.depthFit) && o.depthFit >= -1 && o.depthFit <= 1), `${what}: depthFit ${o.depthFit}`);
   assert.deepEqual(Object.keys(o.timings).sort(), ['icpMs', 'posenetMs', 'preprocessMs', 'refineMs'], `${what}: timings fields`);
   assert.ok(Object.values(o.timings).every((v) => Number.isFinite(v) && v >= 0), `${what}: timings ${JSON.stringify(o.timings)}`);
 }

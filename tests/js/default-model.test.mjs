@@ -76,6 +76,8 @@ if (HAS_DEFAULT) {
           assert.equal(r.classes, bundle.classes.length);
         }
         checkAgainstGroundTruth(t, name, r.objects, sample, bundle);
+        // The bundle has every object's mesh, so every pose gets a depth fit; right poses fit.
+        for (const o of r.objects) assert.ok(o.depthFit > 0, `${name} ${o.label}: depthFit ${o.depthFit}`);
       });
     }
   }

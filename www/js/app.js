@@ -554,7 +554,7 @@ function renderList() {
       const tm = document.createElement('div');
       tm.textContent = `pre ${fmt(p.timings.preprocessMs)} · pose ${fmt(p.timings.posenetMs)} · refine ${fmt(p.timings.refineMs)}${p.timings.icpMs > 0 ? ` · ICP ${fmt(p.timings.icpMs)}` : ''} ms`;
       const px = document.createElement('div');
-      px.textContent = `mask ${p.maskPixels} px`;
+      px.textContent = `mask ${p.maskPixels} px${p.depthFit != null ? ` · depth fit ${p.depthFit.toFixed(2)}` : ''}`;
       meta.append(tm, px);
     }
     if (!e?.geo) {
