@@ -76,8 +76,9 @@ if (HAS_DEFAULT) {
           assert.equal(r.classes, bundle.classes.length);
         }
         checkAgainstGroundTruth(t, name, r.objects, sample, bundle);
-        // The bundle has every object's mesh, so every pose gets a depth fit; right poses fit.
-        for (const o of r.objects) assert.ok(o.depthFit > 0, `${name} ${o.label}: depthFit ${o.depthFit}`);
+        // The bundle has every object's mesh, so every pose gets a depth fit (its ranking of right
+        // and wrong poses is tested natively, pipeline::tests).
+        for (const o of r.objects) assert.ok(Number.isFinite(o.depthFit) && Math.abs(o.depthFit) <= 1, `${name} ${o.label}: depthFit ${o.depthFit}`);
       });
     }
   }
