@@ -18,9 +18,10 @@ export interface WasmOptions {
   segnetFlip?: boolean;
   segnetBlobs?: boolean;
   segnetGrow?: boolean;
+  minDepthFit?: number | null;
 }
 
-const KNOWN_KEYS: ReadonlySet<string> = new Set(['refineIterations', 'classes', 'masks', 'minPixels', 'seed', 'icpIterations', 'poseVote', 'poseHypotheses', 'segnetFlip', 'segnetBlobs', 'segnetGrow']);
+const KNOWN_KEYS: ReadonlySet<string> = new Set(['refineIterations', 'classes', 'masks', 'minPixels', 'seed', 'icpIterations', 'poseVote', 'poseHypotheses', 'segnetFlip', 'segnetBlobs', 'segnetGrow', 'minDepthFit']);
 const POSE_VOTES: ReadonlySet<string> = new Set<PoseVote>(['most-confident', 'mean']);
 const MAX_REFINE_ITERATIONS = 32;
 const MAX_ICP_ITERATIONS = 100;
@@ -38,7 +39,7 @@ export function readOptions(options: EstimateOptions | undefined): { wasm: WasmO
     if (!KNOWN_KEYS.has(key)) fail('INVALID_ARGUMENT', `unknown option '${key}' (known: ${[...KNOWN_KEYS].join(', ')})`);
   }
   const wasm: WasmOptions = {};
-  const { refineIterations, classes, minPixels, seed, icpIterations, poseVote, poseHypotheses, segnetFlip, segnetBlobs, segnetGrow } = options;
+  const { refineIterations, classes, minPixels, seed, icpIterations, poseVote, poseHypotheses, segnetFlip, segnetBlobs, segnetGrow, minDepthFit } = options;
   if (refineIterations !== undefined) {
     if (!isCount(refineIterations) || refineIterations > MAX_REFINE_ITERATIONS) {
       fail('INVALID_ARGUMENT', `refineIterations must be an integer in 0..=${MAX_REFINE_ITERATIONS} (got ${String(refineIterations)})`);
@@ -88,6 +89,12 @@ export function readOptions(options: EstimateOptions | undefined): { wasm: WasmO
   if (segnetGrow !== undefined) {
     if (typeof segnetGrow !== 'boolean') fail('INVALID_ARGUMENT', `segnetGrow must be true or false (got ${JSON.stringify(segnetGrow) ?? String(segnetGrow)})`);
     wasm.segnetGrow = segnetGrow;
+  }
+  if (minDepthFit !== undefined && minDepthFit !== null) {
+    if (typeof minDepthFit !== 'number' || !(minDepthFit >= -1 && minDepthFit <= 1)) {
+      fail('INVALID_ARGUMENT', `minDepthFit must be a number in -1..=1 or null (got ${JSON.stringify(minDepthFit) ?? String(minDepthFit)})`);
+    }
+    wasm.minDepthFit = minDepthFit;
   }
   return { wasm, masks: options.masks };
 }

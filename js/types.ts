@@ -240,7 +240,8 @@ export interface EstimateOptions {
    * Pose hypotheses told apart by how well the posed model fits the observed depth, 1..=17
    * (1 = off, default; not part of MaskedFusion): the voted pose and the poses of the most
    * confident points whose rotations differ by at least 10° from those before them. Each is polished by the ICP first (`icpIterations`); the one whose model explains
-   * most of the mask's depth, less the model points it puts in front of that depth, wins. Use it
+   * most of the mask's depth, less the model points it puts in front of the frame's depth (its
+   * {@link ObjectPose.depthFit}), wins. Use it
    * with ICP: without, it poses fewer objects right (see the model card). Needs object meshes,
    * else `INVALID_ARGUMENT`.
    */
@@ -273,6 +274,14 @@ export interface EstimateOptions {
    * `masks`.
    */
   segnetGrow?: boolean;
+  /**
+   * Not part of MaskedFusion. Poses whose {@link ObjectPose.depthFit} is below this, −1..1, are
+   * dropped: a filter of false detections and wrong poses (with `minPixels: 500`, −0.2 drops
+   * about half of SegNet's false detections and of the wrong poses for a few right ones; see the
+   * README's "How far to trust a pose"). Needs the model's meshes, else `INVALID_ARGUMENT`.
+   * Default `null` (keep every pose).
+   */
+  minDepthFit?: number | null;
 }
 
 /** One object class of the loaded model. */

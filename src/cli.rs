@@ -978,6 +978,10 @@ struct PoseArgs {
     /// MaskedFusion.
     #[arg(long)]
     segnet_grow: bool,
+    /// Poses whose fit to the depth (−1..1, the pose's `depth_fit`) is below this are dropped
+    /// (off by default). Needs the model's meshes. Not part of MaskedFusion.
+    #[arg(long, allow_hyphen_values = true)]
+    min_depth_fit: Option<f64>,
 }
 
 impl PoseArgs {
@@ -990,6 +994,7 @@ impl PoseArgs {
             segnet_flip: self.segnet_flip,
             segnet_blobs: self.segnet_blobs,
             segnet_grow: self.segnet_grow,
+            min_depth_fit: self.min_depth_fit,
             ..Default::default()
         }
     }

@@ -96,6 +96,10 @@ pub struct EstimateOptions {
     /// in depth, off the frame's support plane and within the object's size
     /// ([`SegNetSegmenter::grow`]). For the SegNet stage only. Not part of MaskedFusion.
     pub segnet_grow: bool,
+    /// Poses whose [`ObjectPose::depth_fit`] is below this are dropped (`None` = keep every
+    /// pose, the default): a filter of false detections and wrong poses, in −1..1. Needs the
+    /// bundle's object meshes. Not part of MaskedFusion.
+    pub min_depth_fit: Option<f64>,
 }
 
 impl Default for EstimateOptions {
@@ -111,6 +115,7 @@ impl Default for EstimateOptions {
             segnet_flip: false,
             segnet_blobs: false,
             segnet_grow: false,
+            min_depth_fit: None,
         }
     }
 }
@@ -129,6 +134,11 @@ impl EstimateOptions {
         }
         if !(1..=MAX_POSE_HYPOTHESES).contains(&self.pose_hypotheses) {
             return Err(Error::InvalidArgument(format!("poseHypotheses must be 1..={MAX_POSE_HYPOTHESES}, got {}", self.pose_hypotheses)));
+        }
+        if let Some(f) = self.min_depth_fit {
+            if !(-1.0..=1.0).contains(&f) {
+                return Err(Error::InvalidArgument(format!("minDepthFit must be a number in -1..=1, got {f}")));
+            }
         }
         Ok(())
     }
@@ -331,7 +341,20 @@ impl Estimator {
             }
             let mut rng = SplitMix64::new(options.seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
             match self.estimate_object(frame, &m, class, options, &mut rng).await {
-                Ok(obj) => objects.push(obj),
+                Ok(obj) => match (options.min_depth_fit, obj.depth_fit) {
+                    (None, _) => objects.push(obj),
+                    (Some(min), Some(fit)) => {
+                        if fit >= min {
+                            objects.push(obj);
+                        }
+                    }
+                    (Some(_), None) => {
+                        return Err(Error::InvalidArgument(format!(
+                            "minDepthFit needs the model points of {}: the bundle has no mesh of it",
+                            class.name
+                        )));
+                    }
+                },
                 // A mask without any depth reading cannot be posed: skip it, as the reference does.
                 Err(Error::InvalidMask(_)) => continue,
                 Err(e) => return Err(e),
@@ -1126,7 +1149,8 @@ mod tests {
 
     /// The depth fit on a rendered sample with the default model: each object posed from its
     /// annotated mask fits the depth better than any pose of a patch of the table called an
-    /// object, and without meshes there is no fit.
+    /// object, `min_depth_fit` between the two keeps the objects and drops the patch, and
+    /// without meshes there is no fit (and the filter is an error).
     #[cfg(not(target_arch = "wasm32"))]
     #[test]
     fn depth_fit_ranks_the_objects_above_poses_of_the_table() {
@@ -1169,11 +1193,25 @@ mod tests {
         let best_table = table.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         assert!(right.iter().chain(&table).all(|f| (-1.0..=1.0).contains(f)), "fits in −1..1: {right:?} {table:?}");
         assert!(worst_right > best_table, "objects {right:?} against table patches (best {best_table:.3})");
+        // `min_depth_fit` between them keeps every object and drops every table patch.
+        let threshold = EstimateOptions { min_depth_fit: Some((worst_right + best_table) / 2.0), ..options.clone() };
+        let mut with_patches = objects.clone();
+        let (r0, c0) = squares[0];
+        with_patches.push(ObjectMask { class: 0, mask: mask_of(&|i| (r0..r0 + 48).contains(&(i / w)) && (c0..c0 + 48).contains(&(i % w))) });
+        let kept = est.estimate_poses_blocking(&frame, &ProvidedMasks(with_patches), &threshold).unwrap();
+        assert_eq!(kept.objects.len(), objects.len(), "the objects stay, the table patch goes");
+        for bad in [f64::NAN, 1.5, -1.01] {
+            let e = est.estimate_poses_blocking(&frame, &ProvidedMasks(objects.clone()), &EstimateOptions { min_depth_fit: Some(bad), ..options.clone() });
+            assert!(matches!(&e, Err(Error::InvalidArgument(m)) if m.contains("minDepthFit")), "{bad}: {e:?}");
+        }
         // Without meshes: no fit, and still a pose.
         let mut bare = Estimator::from_bundle(&Bundle::from_bytes(&bytes).unwrap(), Device::flex()).unwrap();
         bare.icp_models = vec![None; bare.classes.len()];
-        let r = bare.estimate_poses_blocking(&frame, &ProvidedMasks(objects), &options).unwrap();
+        let r = bare.estimate_poses_blocking(&frame, &ProvidedMasks(objects.clone()), &options).unwrap();
         assert!(!r.objects.is_empty() && r.objects.iter().all(|o| o.depth_fit.is_none()));
+        // … and a depth-fit filter is a typed error, not a silent pass.
+        let e = bare.estimate_poses_blocking(&frame, &ProvidedMasks(objects), &threshold);
+        assert!(matches!(&e, Err(Error::InvalidArgument(m)) if m.contains("minDepthFit")), "{e:?}");
     }
 
     /// The blob regrouping on a rendered sample with the default model: with the egg box's

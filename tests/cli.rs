@@ -196,19 +196,22 @@ fn sample_is_the_main_job() {
         assert_eq!(a.len(), b.len());
         assert!(a.iter().zip(&b).all(|(x, y)| x != y), "--vote mean left a pose unchanged");
         // `--segnet`: the model's own SegNet instead of the annotated masks, which is what the
-        // `--segnet-*` options act on. With the options the demo page turns on, every verified
-        // sample is still posed right from its RGB-D alone.
-        let segnet = run(&["--segnet", "--vote", "mean", "--icp", "30", "--hypotheses", "8", "--segnet-blobs", "--segnet-grow"]);
+        // `--segnet-*` options act on. With the options the demo page turns on (its depth-fit
+        // filter included), every verified sample is still posed right from its RGB-D alone.
+        let segnet = run(&["--segnet", "--vote", "mean", "--icp", "30", "--hypotheses", "8", "--segnet-blobs", "--segnet-grow", "--min-depth-fit", "-0.2"]);
         for s in segnet["samples"].as_array().unwrap() {
             assert_eq!(s["masks"], "SegNet", "{}", s["sample"]);
             if verified.contains(&&s["sample"]) {
                 for o in s["objects"].as_array().unwrap() {
                     assert_eq!(o["pass"], true, "SegNet masks: sample {}: {o}", s["sample"]);
+                    assert!(o["depth_fit"].as_f64().is_some_and(|f| f >= -0.2), "{o}");
                 }
             }
         }
         let bad = bin().args(["sample", "--vote", "median"]).output().unwrap();
         assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("most-confident, mean"));
+        let bad = bin().args(["sample", "--min-depth-fit", "2"]).output().unwrap();
+        assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("minDepthFit"));
     } else {
         // No default model in this build: pre-processing of the LM-O sample against its ground truth.
         assert!(v["note"].as_str().unwrap().contains("no default model"));

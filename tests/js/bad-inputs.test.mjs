@@ -207,6 +207,7 @@ async function suite() {
   for (const v of [1, 'true', null]) add('options', `segnetFlip = ${str(v)}`, code('INVALID_ARGUMENT'), () => withOptions({ segnetFlip: v }));
   for (const v of [1, 'true', null]) add('options', `segnetBlobs = ${str(v)}`, code('INVALID_ARGUMENT'), () => withOptions({ segnetBlobs: v }));
   for (const v of [0, 'false', null, {}]) add('options', `segnetGrow = ${str(v)}`, code('INVALID_ARGUMENT'), () => withOptions({ segnetGrow: v }));
+  for (const v of [NaN, 1.5, -1.01, '0', true, {}]) add('options', `minDepthFit = ${str(v)}`, code('INVALID_ARGUMENT'), () => withOptions({ minDepthFit: v }));
   for (const v of [0, NaN, '100']) add('options', `minPixels = ${str(v)}`, code('INVALID_ARGUMENT'), () => withOptions({ minPixels: v }));
   for (const v of [-1, 1.5, 2 ** 53]) add('options', `seed = ${str(v)}`, code('INVALID_ARGUMENT'), () => withOptions({ seed: v }));
   for (const v of [[2], [999], [1, 2], [-1], [2 ** 32], ['1'], 'ape']) {

@@ -104,6 +104,20 @@ if (HAS_DEFAULT) {
     checkAgainstGroundTruth(t, `${SAMPLES[0].dir} (cpu, ICP, 8 hypotheses)`, r.objects, sample, bundle);
   });
 
+  test(`default model with minDepthFit on ${SAMPLES[0].dir} through SegNet: keeps exactly the poses that fit at least that well`, async () => {
+    const sample = loadSample(SAMPLES[0].dir);
+    const options = { masks: 'segnet', refineIterations: 0, poseVote: 'mean' };
+    const all = await estimate(sample.frame, { backend: 'cpu' }, options);
+    const fits = all.objects.map((o) => o.depthFit).sort((a, b) => a - b);
+    assert.ok(fits.length >= 2 && fits[0] < fits[fits.length - 1], `fits ${fits}`);
+    for (const min of [-1, (fits[0] + fits[1]) / 2, fits[fits.length - 1] + 1e-9]) {
+      const kept = await estimate(sample.frame, { backend: 'cpu' }, { ...options, minDepthFit: min });
+      const want = all.objects.filter((o) => o.depthFit >= min);
+      assert.deepEqual(kept.objects.map((o) => o.classId), want.map((o) => o.classId), `minDepthFit ${min}`);
+      assert.deepEqual(kept.objects.map((o) => o.translation), want.map((o) => o.translation), `minDepthFit ${min}: same poses`);
+    }
+  });
+
   test(`default model's SegNet with segnetFlip on ${SAMPLES[0].dir}: every annotated object is found`, async () => {
     const sample = loadSample(SAMPLES[0].dir);
     const r = await estimate(sample.frame, { backend: 'cpu' }, { masks: 'segnet', segnetFlip: true });

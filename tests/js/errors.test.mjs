@@ -64,6 +64,7 @@ const CASES = String.raw`({
   optFlipString:   ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, segnetFlip: 'yes' }]],
   optBlobsNumber:  ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, segnetBlobs: 1 }]],
   optGrowString:   ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, segnetGrow: 'on' }]],
+  optMinFitRange:  ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, minDepthFit: 2 }]],
   optMinPixels0:   ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, minPixels: 0 }]],
   optSeedNegative: ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, seed: -1 }]],
   optClassesBad:   ['INVALID_ARGUMENT', (c) => [c.rgb, c.depth, c.intrinsics, { ...c.options, classes: 'ape' }]],

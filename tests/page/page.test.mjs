@@ -118,6 +118,7 @@ describe('demo page', () => {
       await page.check('#segnet-flip');
       assert.equal(await page.isChecked('#segnet-blobs'), true, 'depth blobs are on in the demo');
       assert.equal(await page.isChecked('#segnet-grow'), true, 'depth growth is on in the demo');
+      assert.equal(await page.isChecked('#hide-doubtful'), true, 'the depth-fit filter is on in the demo');
       await loadSample(page);
       await page.waitForFunction(() => document.querySelectorAll('#objects .object-item').length === 8, null, { timeout: 600_000 });
       assert.deepEqual(await listedObjects(page), EXPECTED_OBJECTS);

@@ -620,7 +620,14 @@ async function runEstimate() {
   // So are the depth blobs' candidate classes.
   const segnetBlobs = Boolean(state.bundle?.meshes.size) && $('segnet-blobs').checked;
   const options = { refineIterations: refine, icpIterations: icp, poseVote, poseHypotheses, segnetFlip: $('segnet-flip').checked, segnetBlobs, segnetGrow: $('segnet-grow').checked };
-  if (labels) options.masks = { labels: labels.data, width: labels.width, height: labels.height };
+  if (labels) {
+    options.masks = { labels: labels.data, width: labels.width, height: labels.height };
+  } else if (state.bundle?.meshes.size && $('hide-doubtful').checked) {
+    // SegNet's false detections: small masks and poses that do not fit the depth (the fit needs
+    // the display meshes too; the thresholds: js/README.md, "How far to trust a pose"). Masks the
+    // user brings are shown as they are.
+    Object.assign(options, { minPixels: 500, minDepthFit: -0.2 });
+  }
   $('stage-busy-text').textContent = `Estimating on ${est.backend === 'webgpu' ? 'WebGPU' : 'the CPU'}…`;
   const t0 = performance.now();
   try {
