@@ -79,8 +79,8 @@ pub struct EstimateOptions {
     /// and the poses of the next most confident points whose rotations differ
     /// ([`crate::nn::estimate::Estimate::hypotheses`]), each polished by the ICP when
     /// `icp_iterations > 0`; the one whose model best explains the observed points (minus the
-    /// model points it puts in front of the frame's depth: [`ObjectPose::depth_fit`]) wins. Needs the bundle's object
-    /// meshes. Not part of MaskedFusion.
+    /// model points it puts in front of the frame's depth: [`ObjectPose::depth_fit`]) wins.
+    /// Needs the bundle's object meshes. Not part of MaskedFusion.
     pub pose_hypotheses: usize,
     /// SegNet also sees the frame mirrored left to right and its logits are averaged over both
     /// passes (test-time augmentation; twice the segmentation time). For the SegNet stage only:
@@ -188,11 +188,12 @@ pub struct ObjectPose {
     /// Mask pixels before post-processing.
     pub mask_pixels: usize,
     pub timings: ObjectTimings,
-    /// How well the posed model explains the frame's depth: the share of the mask's depth points within 3 % of the object's diameter of the posed
-    /// model's surface, less the share of the model's points the camera would see in front of the
-    /// frame's depth, in −1..1; `None` when the bundle has no mesh of the class. A check of the
-    /// pose against the depth, not a probability: on held-out renders it ranks right and wrong
-    /// poses better than [`Self::confidence`] does.
+    /// How well the posed model explains the frame's depth: the share of the mask's depth points
+    /// within 3 % of the object's diameter of the posed model's surface, less the share of the
+    /// model's points the camera would see in front of the frame's depth, in −1..1; `None` when
+    /// the bundle has no mesh of the class. A check of the pose against the depth, not a
+    /// probability: on held-out renders it ranks right and wrong poses better than
+    /// [`Self::confidence`] does.
     #[serde(default)]
     pub depth_fit: Option<f64>,
 }
