@@ -982,6 +982,9 @@ struct PoseArgs {
     /// (off by default). Needs the model's meshes. Not part of MaskedFusion.
     #[arg(long, allow_hyphen_values = true)]
     min_depth_fit: Option<f64>,
+    /// Masks with fewer pixels are not posed (the SDK's `minPixels`).
+    #[arg(long, default_value_t = crate::pipeline::EstimateOptions::default().min_pixels)]
+    min_pixels: usize,
 }
 
 impl PoseArgs {
@@ -995,6 +998,7 @@ impl PoseArgs {
             segnet_blobs: self.segnet_blobs,
             segnet_grow: self.segnet_grow,
             min_depth_fit: self.min_depth_fit,
+            min_pixels: self.min_pixels,
             ..Default::default()
         }
     }

@@ -196,8 +196,8 @@ fn sample_is_the_main_job() {
         assert_eq!(a.len(), b.len());
         assert!(a.iter().zip(&b).all(|(x, y)| x != y), "--vote mean left a pose unchanged");
         // `--segnet`: the model's own SegNet instead of the annotated masks, which is what the
-        // `--segnet-*` options act on. With the options the demo page turns on (its depth-fit
-        // filter included), every verified sample is still posed right from its RGB-D alone.
+        // `--segnet-*` options act on. With the options the demo page turns on (and its
+        // depth-fit filter), every verified sample is still posed right from its RGB-D alone.
         let segnet = run(&["--segnet", "--vote", "mean", "--icp", "30", "--hypotheses", "8", "--segnet-blobs", "--segnet-grow", "--min-depth-fit", "-0.2"]);
         for s in segnet["samples"].as_array().unwrap() {
             assert_eq!(s["masks"], "SegNet", "{}", s["sample"]);
@@ -212,6 +212,13 @@ fn sample_is_the_main_job() {
         assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("most-confident, mean"));
         let bad = bin().args(["sample", "--min-depth-fit", "2"]).output().unwrap();
         assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("minDepthFit"));
+        let bad = bin().args(["sample", "--min-pixels", "0"]).output().unwrap();
+        assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("minPixels"));
+        // `--min-pixels` reaches the estimator: no object covers 100,000 of a frame's pixels.
+        let none = run(&["--min-pixels", "100000"]);
+        for s in none["samples"].as_array().unwrap() {
+            assert!(s["objects"].as_array().unwrap().iter().all(|o| o["found"] == false), "{}", s["sample"]);
+        }
     } else {
         // No default model in this build: pre-processing of the LM-O sample against its ground truth.
         assert!(v["note"].as_str().unwrap().contains("no default model"));
