@@ -342,20 +342,17 @@ impl Estimator {
             }
             let mut rng = SplitMix64::new(options.seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
             match self.estimate_object(frame, &m, class, options, &mut rng).await {
-                Ok(obj) => match (options.min_depth_fit, obj.depth_fit) {
-                    (None, _) => objects.push(obj),
-                    (Some(min), Some(fit)) => {
-                        if fit >= min {
-                            objects.push(obj);
+                Ok(obj) => {
+                    if let Some(min) = options.min_depth_fit {
+                        let fit = obj.depth_fit.ok_or_else(|| {
+                            Error::InvalidArgument(format!("minDepthFit needs the model points of {}: the bundle has no mesh of it", class.name))
+                        })?;
+                        if fit < min {
+                            continue;
                         }
                     }
-                    (Some(_), None) => {
-                        return Err(Error::InvalidArgument(format!(
-                            "minDepthFit needs the model points of {}: the bundle has no mesh of it",
-                            class.name
-                        )));
-                    }
-                },
+                    objects.push(obj);
+                }
                 // A mask without any depth reading cannot be posed: skip it, as the reference does.
                 Err(Error::InvalidMask(_)) => continue,
                 Err(e) => return Err(e),
@@ -467,10 +464,12 @@ impl Estimator {
                             pose = candidate;
                         }
                     }
+                    fit = Some(best);
                 }
                 icp_ms = now_ms() - t2;
             }
-            fit = Some(depth_fit(tree, &observed, &frame_depth, &pose, class.diameter));
+            // The hypotheses leave the final pose's score behind; otherwise it is computed here.
+            fit = fit.or_else(|| Some(depth_fit(tree, &observed, &frame_depth, &pose, class.diameter)));
         }
         Ok(ObjectPose {
             class_index,
@@ -1183,11 +1182,11 @@ mod tests {
         };
         let right = fits(objects.clone());
         assert_eq!(right.len(), objects.len());
+        let square_at = |(r0, c0): (usize, usize)| mask_of(&|i| (r0..r0 + 48).contains(&(i / w)) && (c0..c0 + 48).contains(&(i % w)));
         let mut table = Vec::new();
-        for &(r0, c0) in &squares {
+        for &at in &squares {
             for class in 0..est.classes().len() {
-                let square = mask_of(&|i| (r0..r0 + 48).contains(&(i / w)) && (c0..c0 + 48).contains(&(i % w)));
-                table.extend(fits(vec![ObjectMask { class, mask: square }]));
+                table.extend(fits(vec![ObjectMask { class, mask: square_at(at) }]));
             }
         }
         let worst_right = right.iter().copied().fold(f64::INFINITY, f64::min);
@@ -1197,8 +1196,7 @@ mod tests {
         // `min_depth_fit` between them keeps every object and drops every table patch.
         let threshold = EstimateOptions { min_depth_fit: Some((worst_right + best_table) / 2.0), ..options.clone() };
         let mut with_patches = objects.clone();
-        let (r0, c0) = squares[0];
-        with_patches.push(ObjectMask { class: 0, mask: mask_of(&|i| (r0..r0 + 48).contains(&(i / w)) && (c0..c0 + 48).contains(&(i % w))) });
+        with_patches.push(ObjectMask { class: 0, mask: square_at(squares[0]) });
         let kept = est.estimate_poses_blocking(&frame, &ProvidedMasks(with_patches), &threshold).unwrap();
         assert_eq!(kept.objects.len(), objects.len(), "the objects stay, the table patch goes");
         for bad in [f64::NAN, 1.5, -1.01] {
