@@ -128,8 +128,12 @@ enum Command {
         #[arg(long)]
         bundle: PathBuf,
         /// BOP scene folders or splits (validation frames, not the test split).
-        #[arg(long, num_args = 1.., required = true)]
+        #[arg(long, num_args = 1.., required_unless_present = "offsets")]
         data: Vec<PathBuf>,
+        /// Fold these offsets (comma-separated logits, one per label, background first) instead of
+        /// fitting them: for a search driven by another measure, such as `eval`'s.
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true, conflicts_with = "data")]
+        offsets: Option<Vec<f32>>,
         /// At most this many frames.
         #[arg(long, default_value_t = 200)]
         frames: usize,
@@ -599,7 +603,12 @@ fn run() -> Result<()> {
             let b = crate::bundle::Bundle::from_bytes(&bytes)?;
             json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "segnet_stages": b.header.config.segnet.stages })
         }
-        Command::CalibrateSegnet { bundle, data, frames, max_offset, objective, out } => {
+        Command::CalibrateSegnet { bundle, offsets: Some(offsets), out, .. } => {
+            let bytes = crate::train::calibrate::apply_segnet_offsets(&read(&bundle)?, &offsets)?;
+            std::fs::write(&out, &bytes).map_err(|e| Error::Io(format!("{}: {e}", out.display())))?;
+            json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "offsets": offsets })
+        }
+        Command::CalibrateSegnet { bundle, data, frames, max_offset, objective, out, offsets: None } => {
             let (bytes, calibration) = crate::train::calibrate::calibrate_segnet(&read(&bundle)?, &data, frames, max_offset, objective.parse()?)?;
             std::fs::write(&out, &bytes).map_err(|e| Error::Io(format!("{}: {e}", out.display())))?;
             json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "calibration": calibration })

@@ -304,10 +304,25 @@ fn calibrate_segnet_moves_only_the_class_priors_and_does_not_lower_the_iou() {
     let load = |b: &Bundle| maskedfusion::weights::load_bytes(SegNet::new(&b.header.config.segnet, &device).unwrap(), b.section(SEGNET).unwrap()).unwrap();
     let x = Tensor::<4>::random([1, 3, 64, 96], burn::tensor::Distribution::Uniform(-2.0, 2.0), &device);
     let want = load(&b).forward(x.clone()).unwrap().into_data().try_to_vec::<f32>().unwrap();
-    let got = load(&c).forward(x).unwrap().into_data().try_to_vec::<f32>().unwrap();
+    let got = load(&c).forward(x.clone()).unwrap().into_data().try_to_vec::<f32>().unwrap();
     let plane = 64 * 96;
     let worst = got.iter().zip(&want).enumerate().map(|(i, (g, w))| (g - w - offsets[i / plane]).abs()).fold(0.0f32, f32::max);
     assert!(worst < 1e-3, "logits differ from base + offset by {worst}");
+    // Given offsets are folded the same way: logits = base + offset, whatever the data says.
+    let mut given_offsets = offsets.clone();
+    given_offsets[1] += 1.5;
+    let list = given_offsets.iter().map(f32::to_string).collect::<Vec<_>>().join(",");
+    let given = dir.join("given.mfb");
+    let run = bin().args(["calibrate-segnet", "--bundle"]).arg(&base).args(["--offsets", &list, "--out"]).arg(&given).output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let g = Bundle::from_bytes(&std::fs::read(&given).unwrap()).unwrap();
+    assert_eq!(g.section(POSENET), b.section(POSENET), "only the SegNet changes");
+    let folded = load(&g).forward(x).unwrap().into_data().try_to_vec::<f32>().unwrap();
+    let worst = folded.iter().zip(&want).enumerate().map(|(i, (g, w))| (g - w - given_offsets[i / plane]).abs()).fold(0.0f32, f32::max);
+    assert!(worst < 1e-3, "logits differ from base + given offset by {worst}");
+    let short = bin().args(["calibrate-segnet", "--bundle"]).arg(&base).args(["--offsets", "0,-1", "--out"]).arg(dir.join("s.mfb")).output().unwrap();
+    let err = String::from_utf8_lossy(&short.stderr);
+    assert!(short.status.code() == Some(2) && err.contains(&format!("2 logit offsets for {} labels", offsets.len())), "{err}");
     // Bad bounds and a bundle without frames are typed errors (exit status 2).
     let bad = bin().args(["calibrate-segnet", "--bundle"]).arg(&base).arg("--data").arg(data.join("train_synt")).args(["--max-offset", "20", "--out"]).arg(dir.join("x.mfb")).output().unwrap();
     assert!(bad.status.code() == Some(2) && String::from_utf8_lossy(&bad.stderr).contains("logit offset"), "{}", String::from_utf8_lossy(&bad.stderr));

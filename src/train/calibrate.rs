@@ -316,6 +316,17 @@ pub fn collect_logits(bundle: &Bundle, data: &[PathBuf], max_frames: usize, stri
     Ok((set, frames))
 }
 
+/// `bundle_bytes` with `offsets` (one per label, 0 = background) added to its SegNet's logits,
+/// folded into the classifier's bias as [`calibrate_segnet`] folds the offsets it fits.
+pub fn apply_segnet_offsets(bundle_bytes: &[u8], offsets: &[f32]) -> Result<Vec<u8>> {
+    let bundle = Bundle::from_bytes(bundle_bytes)?;
+    let device = Device::flex();
+    let h = &bundle.header;
+    let bytes = bundle.section(SEGNET).ok_or_else(|| Error::InvalidWeights("bundle has no SegNet".into()))?;
+    let segnet = weights::load_bytes(SegNet::new(&h.config.segnet, &device)?, bytes)?.with_logit_offsets(offsets)?;
+    super::pose::replace_section(bundle_bytes, SEGNET, &weights::save_bytes(&segnet)?)
+}
+
 /// `bundle` with its SegNet's logit offsets fitted on `data` (see the module docs), each within
 /// ±`max_offset` in steps of 0.25.
 pub fn calibrate_segnet(bundle_bytes: &[u8], data: &[PathBuf], max_frames: usize, max_offset: f32, objective: Objective) -> Result<(Vec<u8>, Calibration)> {
@@ -329,11 +340,7 @@ pub fn calibrate_segnet(bundle_bytes: &[u8], data: &[PathBuf], max_frames: usize
     let offsets = fit_offsets(&set, &grid, 3, objective);
     let score = |o: &[f32]| set.confusion_of(&set.predict(o), objective);
     let (before, after) = (score(&vec![0.0; set.labels]), score(&offsets));
-    let device = Device::flex();
-    let h = &bundle.header;
-    let bytes = bundle.section(SEGNET).ok_or_else(|| Error::InvalidWeights("bundle has no SegNet".into()))?;
-    let segnet = weights::load_bytes(SegNet::new(&h.config.segnet, &device)?, bytes)?.with_logit_offsets(&offsets)?;
-    let out = super::pose::replace_section(bundle_bytes, SEGNET, &weights::save_bytes(&segnet)?)?;
+    let out = apply_segnet_offsets(bundle_bytes, &offsets)?;
     let calibration = Calibration {
         objective,
         frames,
