@@ -132,7 +132,7 @@ enum Command {
         data: Vec<PathBuf>,
         /// Fold these offsets (comma-separated logits, one per label, background first) instead of
         /// fitting them: for a search driven by another measure, such as `eval`'s.
-        #[arg(long, value_delimiter = ',', allow_hyphen_values = true, conflicts_with = "data")]
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true, conflicts_with_all = ["data", "frames", "max_offset", "objective"])]
         offsets: Option<Vec<f32>>,
         /// At most this many frames.
         #[arg(long, default_value_t = 200)]

@@ -323,6 +323,9 @@ fn calibrate_segnet_moves_only_the_class_priors_and_does_not_lower_the_iou() {
     let short = bin().args(["calibrate-segnet", "--bundle"]).arg(&base).args(["--offsets", "0,-1", "--out"]).arg(dir.join("s.mfb")).output().unwrap();
     let err = String::from_utf8_lossy(&short.stderr);
     assert!(short.status.code() == Some(2) && err.contains(&format!("2 logit offsets for {} labels", offsets.len())), "{err}");
+    // The fitting's own settings mean nothing with given offsets: asking for both is an error.
+    let both = bin().args(["calibrate-segnet", "--bundle"]).arg(&base).args(["--offsets", &list, "--max-offset", "2", "--out"]).arg(dir.join("b.mfb")).output().unwrap();
+    assert!(!both.status.success() && String::from_utf8_lossy(&both.stderr).contains("cannot be used with"), "{}", String::from_utf8_lossy(&both.stderr));
     // Bad bounds and a bundle without frames are typed errors (exit status 2).
     let bad = bin().args(["calibrate-segnet", "--bundle"]).arg(&base).arg("--data").arg(data.join("train_synt")).args(["--max-offset", "20", "--out"]).arg(dir.join("x.mfb")).output().unwrap();
     assert!(bad.status.code() == Some(2) && String::from_utf8_lossy(&bad.stderr).contains("logit offset"), "{}", String::from_utf8_lossy(&bad.stderr));
