@@ -603,15 +603,17 @@ fn run() -> Result<()> {
             let b = crate::bundle::Bundle::from_bytes(&bytes)?;
             json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "segnet_stages": b.header.config.segnet.stages })
         }
-        Command::CalibrateSegnet { bundle, offsets: Some(offsets), out, .. } => {
-            let bytes = crate::train::calibrate::apply_segnet_offsets(&read(&bundle)?, &offsets)?;
+        Command::CalibrateSegnet { bundle, data, offsets, frames, max_offset, objective, out } => {
+            let base = read(&bundle)?;
+            let (bytes, key, what) = match offsets {
+                Some(offsets) => (crate::train::calibrate::apply_segnet_offsets(&base, &offsets)?, "offsets", json!(offsets)),
+                None => {
+                    let (bytes, calibration) = crate::train::calibrate::calibrate_segnet(&base, &data, frames, max_offset, objective.parse()?)?;
+                    (bytes, "calibration", json!(calibration))
+                }
+            };
             std::fs::write(&out, &bytes).map_err(|e| Error::Io(format!("{}: {e}", out.display())))?;
-            json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "offsets": offsets })
-        }
-        Command::CalibrateSegnet { bundle, data, frames, max_offset, objective, out, offsets: None } => {
-            let (bytes, calibration) = crate::train::calibrate::calibrate_segnet(&read(&bundle)?, &data, frames, max_offset, objective.parse()?)?;
-            std::fs::write(&out, &bytes).map_err(|e| Error::Io(format!("{}: {e}", out.display())))?;
-            json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "calibration": calibration })
+            json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), key: what })
         }
         Command::Sample { pose, segnet } => sample_command(&pose, segnet)?,
     };

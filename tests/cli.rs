@@ -305,8 +305,9 @@ fn calibrate_segnet_moves_only_the_class_priors_and_does_not_lower_the_iou() {
     let x = Tensor::<4>::random([1, 3, 64, 96], burn::tensor::Distribution::Uniform(-2.0, 2.0), &device);
     let want = load(&b).forward(x.clone()).unwrap().into_data().try_to_vec::<f32>().unwrap();
     let got = load(&c).forward(x.clone()).unwrap().into_data().try_to_vec::<f32>().unwrap();
-    let plane = 64 * 96;
-    let worst = got.iter().zip(&want).enumerate().map(|(i, (g, w))| (g - w - offsets[i / plane]).abs()).fold(0.0f32, f32::max);
+    // The largest gap between `logits` and the base's plus one offset per label plane.
+    let gap = |logits: &[f32], offsets: &[f32]| logits.iter().zip(&want).enumerate().map(|(i, (g, w))| (g - w - offsets[i / (64 * 96)]).abs()).fold(0.0f32, f32::max);
+    let worst = gap(&got, &offsets);
     assert!(worst < 1e-3, "logits differ from base + offset by {worst}");
     // Given offsets are folded the same way: logits = base + offset, whatever the data says.
     let mut given_offsets = offsets.clone();
@@ -318,7 +319,7 @@ fn calibrate_segnet_moves_only_the_class_priors_and_does_not_lower_the_iou() {
     let g = Bundle::from_bytes(&std::fs::read(&given).unwrap()).unwrap();
     assert_eq!(g.section(POSENET), b.section(POSENET), "only the SegNet changes");
     let folded = load(&g).forward(x).unwrap().into_data().try_to_vec::<f32>().unwrap();
-    let worst = folded.iter().zip(&want).enumerate().map(|(i, (g, w))| (g - w - given_offsets[i / plane]).abs()).fold(0.0f32, f32::max);
+    let worst = gap(&folded, &given_offsets);
     assert!(worst < 1e-3, "logits differ from base + given offset by {worst}");
     let short = bin().args(["calibrate-segnet", "--bundle"]).arg(&base).args(["--offsets", "0,-1", "--out"]).arg(dir.join("s.mfb")).output().unwrap();
     let err = String::from_utf8_lossy(&short.stderr);

@@ -319,7 +319,11 @@ pub fn collect_logits(bundle: &Bundle, data: &[PathBuf], max_frames: usize, stri
 /// `bundle_bytes` with `offsets` (one per label, 0 = background) added to its SegNet's logits,
 /// folded into the classifier's bias as [`calibrate_segnet`] folds the offsets it fits.
 pub fn apply_segnet_offsets(bundle_bytes: &[u8], offsets: &[f32]) -> Result<Vec<u8>> {
-    let bundle = Bundle::from_bytes(bundle_bytes)?;
+    fold_offsets(&Bundle::from_bytes(bundle_bytes)?, bundle_bytes, offsets)
+}
+
+/// [`apply_segnet_offsets`] on a `bundle` already parsed from `bundle_bytes`.
+fn fold_offsets(bundle: &Bundle, bundle_bytes: &[u8], offsets: &[f32]) -> Result<Vec<u8>> {
     let device = Device::flex();
     let h = &bundle.header;
     let bytes = bundle.section(SEGNET).ok_or_else(|| Error::InvalidWeights("bundle has no SegNet".into()))?;
@@ -340,7 +344,7 @@ pub fn calibrate_segnet(bundle_bytes: &[u8], data: &[PathBuf], max_frames: usize
     let offsets = fit_offsets(&set, &grid, 3, objective);
     let score = |o: &[f32]| set.confusion_of(&set.predict(o), objective);
     let (before, after) = (score(&vec![0.0; set.labels]), score(&offsets));
-    let out = apply_segnet_offsets(bundle_bytes, &offsets)?;
+    let out = fold_offsets(&bundle, bundle_bytes, &offsets)?;
     let calibration = Calibration {
         objective,
         frames,
