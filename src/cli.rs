@@ -101,6 +101,11 @@ enum Command {
         /// Drop the refiner section (an untrained refiner must not ship).
         #[arg(long)]
         no_refiner: bool,
+        /// Store the networks' conv and linear weights as f16 (`weights::to_half_bytes`): about
+        /// half the size; biases and BatchNorm statistics stay f32, and the networks still
+        /// compute in f32.
+        #[arg(long)]
+        f16: bool,
         #[arg(long)]
         description: Option<String>,
         #[arg(long)]
@@ -591,8 +596,8 @@ fn run() -> Result<()> {
         Command::Estimate(args) => estimate_command(&args)?,
         Command::Convert { input, output, network } => convert_command(&input, &output, network.as_deref())?,
         Command::ExportSample { scene, image, out } => export_sample(&scene, image, &out)?,
-        Command::ComposeBundle { base, segnet, refiner, no_refiner, description, out } => {
-            let bytes = compose_bundle(&base, segnet.as_deref(), refiner.as_deref(), no_refiner, description.as_deref())?;
+        Command::ComposeBundle { base, segnet, refiner, no_refiner, f16, description, out } => {
+            let bytes = compose_bundle(&base, segnet.as_deref(), refiner.as_deref(), no_refiner, f16, description.as_deref())?;
             std::fs::write(&out, &bytes).map_err(|e| Error::Io(format!("{}: {e}", out.display())))?;
             let b = crate::bundle::Bundle::from_bytes(&bytes)?;
             json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "sections": b.header.sections.iter().map(|s| json!({"name": s.name, "bytes": s.length})).collect::<Vec<_>>() })
@@ -713,8 +718,14 @@ fn sample_command(pose: &PoseArgs, segnet: bool) -> Result<serde_json::Value> {
 }
 
 /// See [`Command::ComposeBundle`].
-pub fn compose_bundle(base: &Path, segnet: Option<&Path>, refiner: Option<&Path>, no_refiner: bool, description: Option<&str>) -> Result<Vec<u8>> {
-    use crate::bundle::{Bundle, BundleBuilder, REFINER, SEGNET};
+pub fn compose_bundle(base: &Path, segnet: Option<&Path>, refiner: Option<&Path>, no_refiner: bool, f16: bool, description: Option<&str>) -> Result<Vec<u8>> {
+    use crate::bundle::{Bundle, BundleBuilder, POSENET, REFINER, SEGNET};
+    let network = |name: &str, data: &[u8]| -> Result<Vec<u8>> {
+        match (f16, name) {
+            (true, SEGNET | POSENET | REFINER) => crate::weights::to_half_bytes(data),
+            _ => Ok(data.to_vec()),
+        }
+    };
     let base = Bundle::from_bytes(&read(base)?)?;
     let load = |p: &Path, what: &str| -> Result<Bundle> {
         let b = Bundle::from_bytes(&read(p)?)?;
@@ -749,10 +760,11 @@ pub fn compose_bundle(base: &Path, segnet: Option<&Path>, refiner: Option<&Path>
             _ => &base,
         };
         let data = from.section(&s.name).ok_or_else(|| Error::InvalidWeights(format!("bundle has no {} section", s.name)))?;
-        builder = builder.section(&s.name, data)?;
+        builder = builder.section(&s.name, &network(&s.name, data)?)?;
     }
     if let (Some(r), false) = (&refi, h.sections.iter().any(|s| s.name == REFINER)) {
-        builder = builder.section(REFINER, r.section(REFINER).ok_or_else(|| Error::InvalidWeights("refiner bundle has no refiner".into()))?)?;
+        let data = r.section(REFINER).ok_or_else(|| Error::InvalidWeights("refiner bundle has no refiner".into()))?;
+        builder = builder.section(REFINER, &network(REFINER, data)?)?;
     }
     builder.to_bytes()
 }

@@ -117,6 +117,7 @@ fn render_then_export_a_sample_that_preprocess_reads() {
 
 #[test]
 fn compose_bundle_takes_sections_from_runs_and_checks_they_fit() {
+    use burn::prelude::Device;
     use maskedfusion::bundle::{Bundle, BundleBuilder, POSENET, REFINER, SEGNET};
     let dir = scratch("compose-");
     let (a, b) = (dir.join("a.mfb"), dir.join("b.mfb"));
@@ -159,8 +160,19 @@ fn compose_bundle_takes_sections_from_runs_and_checks_they_fit() {
         .unwrap();
     let o = dir.join("other.mfb");
     std::fs::write(&o, other).unwrap();
-    let err = maskedfusion::cli::compose_bundle(&a, Some(&o), None, false, None).unwrap_err();
+    let err = maskedfusion::cli::compose_bundle(&a, Some(&o), None, false, false, None).unwrap_err();
     assert!(err.to_string().contains("classes differ"), "{err}");
+    // --f16: the same networks with half-precision weights, a smaller file that still loads.
+    let half = dir.join("half.mfb");
+    let run = bin().arg("compose-bundle").arg("--base").arg(&out).arg("--f16").arg("--out").arg(&half).output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let h = Bundle::from_bytes(&std::fs::read(&half).unwrap()).unwrap();
+    for name in [SEGNET, POSENET] {
+        let want = maskedfusion::weights::to_half_bytes(c.section(name).unwrap()).unwrap();
+        assert_eq!(h.section(name), Some(want.as_slice()), "{name} in f16");
+        assert!(want.len() * 10 < c.section(name).unwrap().len() * 6, "{name}: {} bytes in f16", want.len());
+    }
+    assert!(maskedfusion::pipeline::Estimator::from_bundle(&h, Device::flex()).is_ok());
 }
 
 #[test]

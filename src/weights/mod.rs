@@ -266,12 +266,123 @@ pub fn save_bytes<M: Module>(module: &M) -> Result<Vec<u8>> {
     Ok(bytes.to_vec())
 }
 
-/// Loads burnpack `bytes` (from [`save_bytes`]) into `module`, which must have the same
-/// architecture (build it from the same config). Missing, unused or misshaped tensors fail.
+/// Loads burnpack `bytes` (from [`save_bytes`] or [`to_half_bytes`]) into `module`, which must
+/// have the same architecture (build it from the same config). Missing, unused or misshaped
+/// tensors fail; tensors stored in another float type (f16) are cast to the module's.
 pub fn load_bytes<M: Module>(module: M, bytes: &[u8]) -> Result<M> {
     let record = burn::store::ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes.to_vec()))
-        .map_err(|e| Error::InvalidWeights(format!("not a burn weight record: {e}")))?;
+        .map_err(|e| Error::InvalidWeights(format!("not a burn weight record: {e}")))?
+        .cast_to_module_dtype();
     module
         .try_load_record(record)
         .map_err(|e| Error::InvalidWeights(format!("weight record does not match the network: {e}")))
+}
+
+/// Re-encodes burnpack `bytes` (from [`save_bytes`]) with every f32 tensor of two or more
+/// dimensions (conv and linear weights, nearly all of a network's bytes) stored as IEEE half
+/// precision, rounded to nearest; one-dimensional tensors (biases, BatchNorm scales and running
+/// statistics, whose variances underflow in f16) stay f32. [`load_bytes`] reads the result into
+/// an f32 network, so only the stored weights change, by at most 2⁻¹¹ of each value (weights
+/// below f16's normal range, 6.1e-5, keep a fixed 6e-8 step). Idempotent.
+pub fn to_half_bytes(bytes: &[u8]) -> Result<Vec<u8>> {
+    let bad = |e: burn_pack::Error| Error::InvalidWeights(format!("not a burn weight record: {e}"));
+    let reader = burn_pack::Reader::from_bytes(burn_pack::Bytes::from_bytes_vec(bytes.to_vec())).map_err(bad)?;
+    let metadata = reader.metadata().clone();
+    let scalars = reader.scalars().clone();
+    let mut tensors = Vec::new();
+    for t in reader.into_tensors().map_err(bad)? {
+        if t.dtype != burn_pack::DType::F32 || t.shape.num_dims() < 2 {
+            tensors.push(t);
+            continue;
+        }
+        let (name, _, shape, id, data) = t.into_parts().map_err(bad)?;
+        let half: Vec<u8> = data
+            .chunks_exact(4)
+            .flat_map(|c| half::f16::from_f32(f32::from_le_bytes([c[0], c[1], c[2], c[3]])).to_le_bytes())
+            .collect();
+        tensors.push(burn_pack::Tensor::new(name, burn_pack::DType::F16, shape, id, burn_pack::Bytes::from_bytes_vec(half)));
+    }
+    let mut writer = burn_pack::Writer::new(tensors);
+    for (k, v) in &metadata {
+        writer = writer.with_metadata(k, v);
+    }
+    for (k, v) in scalars {
+        writer = writer.with_scalar(&k, v);
+    }
+    Ok(writer.into_bytes().map_err(bad)?.to_vec())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::NetConfig;
+
+    fn floats<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+        t.into_data().convert::<f32>().try_to_vec::<f32>().unwrap_or_default()
+    }
+
+    #[test]
+    fn half_storage_rounds_weights_only_and_keeps_outputs() {
+        let device = Device::flex();
+        let _exact = crate::nn::winograd::ModeGuard::new(crate::nn::winograd::Mode::Off);
+        let config = SegNetConfig { in_channels: 3, num_labels: 5, stages: [4, 6, 8, 8, 8] };
+        let mut net = SegNet::new(&config, &device).unwrap();
+        // Trained-like running statistics, one mean below f16's range.
+        for layer in net.encoder.iter_mut().flatten() {
+            let [c] = layer.bn.gamma.dims();
+            let var: Vec<f32> = (0..c).map(|i| 0.5 + 0.1 * i as f32).collect();
+            let mean: Vec<f32> = (0..c).map(|i| if i == 0 { 1e-9 } else { -0.1 * i as f32 }).collect();
+            layer.bn.running_var = burn::module::RunningState::new(Tensor::from_floats(var.as_slice(), &device));
+            layer.bn.running_mean = burn::module::RunningState::new(Tensor::from_floats(mean.as_slice(), &device));
+        }
+        let full = save_bytes(&net).unwrap();
+        let half = to_half_bytes(&full).unwrap();
+        // Two bytes saved per conv weight, give or take the container's 256-byte alignment of
+        // each tensor.
+        let convs: Vec<usize> = net.encoder.iter().chain(&net.decoder).flatten().map(|l| l.conv.weight.dims().iter().product()).collect();
+        let weights = convs.iter().sum::<usize>() + net.classifier.weight.dims().iter().product::<usize>();
+        let slack = 256 * (convs.len() + 1);
+        let saved = full.len() - half.len();
+        assert!(saved + slack >= 2 * weights && saved <= 2 * weights + slack, "{saved} bytes saved for {weights} weights");
+        assert_eq!(to_half_bytes(&half).unwrap(), half, "re-encoding is a no-op");
+        let loaded = load_bytes(SegNet::new(&config, &device).unwrap(), &half).unwrap();
+        // Every conv weight: exactly the f16 rounding of the original, as f32.
+        let pairs = net.encoder.iter().chain(&net.decoder).flatten().zip(loaded.encoder.iter().chain(&loaded.decoder).flatten());
+        for (old, new) in pairs.map(|(a, b)| (&a.conv, &b.conv)).chain([(&net.classifier, &loaded.classifier)]) {
+            assert_eq!(new.weight.val().dtype(), burn::tensor::DType::F32);
+            let (a, b) = (floats(old.weight.val()), floats(new.weight.val()));
+            assert!(a.iter().zip(&b).all(|(x, y)| half::f16::from_f32(*x).to_f32() == *y));
+            assert!(a.iter().zip(&b).any(|(x, y)| x != y), "the weights were rounded");
+        }
+        // Biases and BatchNorm statistics: bit-exact, the tiny variance included.
+        assert_eq!(floats(net.encoder[0][0].bn.running_mean.value()), floats(loaded.encoder[0][0].bn.running_mean.value()));
+        assert_eq!(floats(net.encoder[0][0].bn.running_var.value()), floats(loaded.encoder[0][0].bn.running_var.value()));
+        assert_eq!(floats(net.classifier.bias.as_ref().unwrap().val()), floats(loaded.classifier.bias.as_ref().unwrap().val()));
+        // Logits move by far less than they vary.
+        let x = Tensor::<4>::random([1, 3, 64, 64], burn::tensor::Distribution::Uniform(-2.0, 2.0), &device);
+        let want = floats(net.forward(x.clone()).unwrap());
+        let got = floats(loaded.forward(x).unwrap());
+        // (An untrained 26-layer net amplifies rounding more than a trained one: the shipped
+        // model's f16 copy is compared with its f32 one on whole evaluations, see the card.)
+        let mut diffs: Vec<f32> = got.iter().zip(&want).map(|(p, q)| (p - q).abs()).collect();
+        diffs.sort_by(f32::total_cmp);
+        let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let (median, worst) = (diffs[diffs.len() / 2], diffs[diffs.len() - 1]);
+        assert!(worst > 0.0 && worst <= 0.1 * scale && median <= 0.01 * scale, "f16 logits differ by {median} (median), {worst} (worst); scale {scale}");
+    }
+
+    #[test]
+    fn half_storage_of_posenet_loads_and_truncation_is_an_error() {
+        let device = Device::flex();
+        let config = NetConfig::lite();
+        let net = PoseNet::new(&config.posenet, &device).unwrap();
+        let half = to_half_bytes(&save_bytes(&net).unwrap()).unwrap();
+        assert!(load_bytes(PoseNet::new(&config.posenet, &device).unwrap(), &half).is_ok());
+        let cut = &half[..half.len() - 100];
+        assert!(matches!(load_bytes(PoseNet::new(&config.posenet, &device).unwrap(), cut), Err(Error::InvalidWeights(_))));
+        assert!(matches!(to_half_bytes(b"MFBUNDLE not a weight record"), Err(Error::InvalidWeights(_))));
+        // A record of another network does not load, f16 or not.
+        let seg = SegNet::new(&config.segnet, &device).unwrap();
+        assert!(matches!(load_bytes(seg, &half), Err(Error::InvalidWeights(_))));
+    }
 }
