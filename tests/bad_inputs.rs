@@ -936,6 +936,12 @@ fn bundle_cases() -> Vec<Case> {
     for (name, edit) in header_edits {
         out.push(case("bundle", format!("header: {name}"), weights, move |f| load_and_estimate(f, &edit_header(&f.model, &edit))));
     }
+    // f16 storage (`compose-bundle --f16`): the same hostile widths with half-precision records,
+    // which are widened to f32 on load, before the shape check.
+    out.push(case("bundle", "header: PoseNet widths 2^40, f16 weights", weights, |f| {
+        let half = replace_section(f, POSENET, Some(maskedfusion::weights::to_half_bytes(f.bundle().section(POSENET).unwrap())?))?;
+        load_and_estimate(f, &edit_header(&half, |h| h["config"]["posenet"]["head"] = json!([1u64 << 40, 1u64 << 40, 1u64 << 40])))
+    }));
     out.push(case("bundle", "header: not JSON", weights, |f| {
         let (_, payload) = split_bundle(&f.model);
         load_bundle(&join_bundle(b"{\"format\": 1, \"config\": ", &payload))
@@ -975,6 +981,11 @@ fn bundle_cases() -> Vec<Case> {
                 *b = !*b;
             }
             Some(s)
+        })),
+        (POSENET, "SegNet's weights in f16", Box::new(|f| maskedfusion::weights::to_half_bytes(f.bundle().section(SEGNET).unwrap()).ok())),
+        (POSENET, "the first half of its f16 copy", Box::new(|f| {
+            let s = maskedfusion::weights::to_half_bytes(f.bundle().section(POSENET).unwrap()).ok()?;
+            Some(s[..s.len() / 2].to_vec())
         })),
         (POSENET, "no section", Box::new(|_| None)),
     ];

@@ -18,6 +18,7 @@ use crate::error::{Error, Result};
 use crate::nn::{PoseNet, PoseNetConfig, PoseRefineNet, RefinerConfig, SegNet, SegNetConfig};
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
 use burn::prelude::*;
+use burn_pack::DType;
 use std::collections::BTreeMap;
 
 /// The values of one state-dict entry.
@@ -268,11 +269,16 @@ pub fn save_bytes<M: Module>(module: &M) -> Result<Vec<u8>> {
 
 /// Loads burnpack `bytes` (from [`save_bytes`] or [`to_half_bytes`]) into `module`, which must
 /// have the same architecture (build it from the same config). Missing, unused or misshaped
-/// tensors fail; tensors stored in another float type (f16) are cast to the module's.
+/// tensors fail; tensors stored in another float type (f16, bf16, f64) are read as f32, the
+/// networks' type.
 pub fn load_bytes<M: Module>(module: M, bytes: &[u8]) -> Result<M> {
-    let record = burn::store::ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes.to_vec()))
-        .map_err(|e| Error::InvalidWeights(format!("not a burn weight record: {e}")))?
-        .cast_to_module_dtype();
+    // The cast happens in the record, before burn compares shapes: burn's own cast to the
+    // module's dtype reads each parameter first, which allocates a parameter of any size a
+    // hostile config declares before the shape check can refuse it.
+    let widened = recast(bytes, |dtype, _| matches!(dtype, DType::F16 | DType::BF16 | DType::F64).then_some(DType::F32))?;
+    let bytes = widened.unwrap_or_else(|| bytes.to_vec());
+    let record = burn::store::ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
+        .map_err(|e| Error::InvalidWeights(format!("not a burn weight record: {e}")))?;
     module
         .try_load_record(record)
         .map_err(|e| Error::InvalidWeights(format!("weight record does not match the network: {e}")))
@@ -285,22 +291,37 @@ pub fn load_bytes<M: Module>(module: M, bytes: &[u8]) -> Result<M> {
 /// an f32 network, so only the stored weights change, by at most 2⁻¹¹ of each value (weights
 /// below f16's normal range, 6.1e-5, keep a fixed 6e-8 step). Idempotent.
 pub fn to_half_bytes(bytes: &[u8]) -> Result<Vec<u8>> {
+    let half = recast(bytes, |dtype, dims| (dtype == DType::F32 && dims >= 2).then_some(DType::F16))?;
+    Ok(half.unwrap_or_else(|| bytes.to_vec()))
+}
+
+/// Burnpack `bytes` again, with each float tensor for which `target(dtype, dims)` names another
+/// float type converted to it (names, ids, metadata and scalars kept); `None` when no tensor
+/// changes.
+fn recast(bytes: &[u8], target: impl Fn(DType, usize) -> Option<DType>) -> Result<Option<Vec<u8>>> {
     let bad = |e: burn_pack::Error| Error::InvalidWeights(format!("not a burn weight record: {e}"));
     let reader = burn_pack::Reader::from_bytes(burn_pack::Bytes::from_bytes_vec(bytes.to_vec())).map_err(bad)?;
     let metadata = reader.metadata().clone();
     let scalars = reader.scalars().clone();
-    let mut tensors = Vec::new();
+    let (mut tensors, mut changed) = (Vec::new(), false);
     for t in reader.into_tensors().map_err(bad)? {
-        if t.dtype != burn_pack::DType::F32 || t.shape.num_dims() < 2 {
+        let to = target(t.dtype, t.shape.num_dims()).filter(|&to| to != t.dtype);
+        let Some(to) = to else {
             tensors.push(t);
             continue;
-        }
-        let (name, _, shape, id, data) = t.into_parts().map_err(bad)?;
-        let half: Vec<u8> = data
-            .chunks_exact(4)
-            .flat_map(|c| half::f16::from_f32(f32::from_le_bytes([c[0], c[1], c[2], c[3]])).to_le_bytes())
-            .collect();
-        tensors.push(burn_pack::Tensor::new(name, burn_pack::DType::F16, shape, id, burn_pack::Bytes::from_bytes_vec(half)));
+        };
+        let (name, from, shape, id, data) = t.into_parts().map_err(bad)?;
+        let values = floats_of(&data, from).ok_or_else(|| Error::InvalidWeights(format!("tensor `{name}`: cannot read {from:?} as floats")))?;
+        let encoded: Vec<u8> = match to {
+            DType::F16 => values.iter().flat_map(|&v| half::f16::from_f32(v).to_le_bytes()).collect(),
+            DType::F32 => values.iter().flat_map(|v| v.to_le_bytes()).collect(),
+            other => return Err(Error::InvalidWeights(format!("tensor `{name}`: cannot store as {other:?}"))),
+        };
+        tensors.push(burn_pack::Tensor::new(name, to, shape, id, burn_pack::Bytes::from_bytes_vec(encoded)));
+        changed = true;
+    }
+    if !changed {
+        return Ok(None);
     }
     let mut writer = burn_pack::Writer::new(tensors);
     for (k, v) in &metadata {
@@ -309,7 +330,30 @@ pub fn to_half_bytes(bytes: &[u8]) -> Result<Vec<u8>> {
     for (k, v) in scalars {
         writer = writer.with_scalar(&k, v);
     }
-    Ok(writer.into_bytes().map_err(bad)?.to_vec())
+    Ok(Some(writer.into_bytes().map_err(bad)?.to_vec()))
+}
+
+/// The little-endian values of `data` as f32 (`None` for a non-float type or a ragged length).
+fn floats_of(data: &[u8], dtype: DType) -> Option<Vec<f32>> {
+    let width = match dtype {
+        DType::F16 | DType::BF16 => 2,
+        DType::F32 => 4,
+        DType::F64 => 8,
+        _ => return None,
+    };
+    if data.len() % width != 0 {
+        return None;
+    }
+    Some(
+        data.chunks_exact(width)
+            .map(|c| match dtype {
+                DType::F16 => half::f16::from_le_bytes([c[0], c[1]]).to_f32(),
+                DType::BF16 => half::bf16::from_le_bytes([c[0], c[1]]).to_f32(),
+                DType::F32 => f32::from_le_bytes([c[0], c[1], c[2], c[3]]),
+                _ => f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32,
+            })
+            .collect(),
+    )
 }
 
 #[cfg(test)]
