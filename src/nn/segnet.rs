@@ -230,6 +230,23 @@ fn embed_bn(new: &BatchNorm, old: &BatchNorm, device: &Device) -> BatchNorm {
     out
 }
 
+/// A small SegNet (5 labels, stages 4, 6, 8, 8, 8) whose encoder's BatchNorm running statistics
+/// are not the defaults, as a trained network's are: channel `i` has variance 0.5 + 0.1 i and
+/// mean `mean(i)`. For tests of what transforms a network's weights.
+#[cfg(test)]
+pub(crate) fn small_with_statistics(device: &Device, mean: impl Fn(usize) -> f32) -> (SegNetConfig, SegNet) {
+    let config = SegNetConfig { in_channels: 3, num_labels: 5, stages: [4, 6, 8, 8, 8] };
+    let mut net = SegNet::new(&config, device).expect("a valid config");
+    for layer in net.encoder.iter_mut().flatten() {
+        let [c] = layer.bn.gamma.dims();
+        let var: Vec<f32> = (0..c).map(|i| 0.5 + 0.1 * i as f32).collect();
+        let means: Vec<f32> = (0..c).map(&mean).collect();
+        layer.bn.running_var = burn::module::RunningState::new(Tensor::from_floats(var.as_slice(), device));
+        layer.bn.running_mean = burn::module::RunningState::new(Tensor::from_floats(means.as_slice(), device));
+    }
+    (config, net)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -238,15 +255,7 @@ mod tests {
     fn widening_preserves_the_logits_and_adds_trainable_channels() {
         let device = Device::flex();
         let _exact = crate::nn::winograd::ModeGuard::new(crate::nn::winograd::Mode::Off);
-        let config = SegNetConfig { in_channels: 3, num_labels: 5, stages: [4, 6, 8, 8, 8] };
-        let mut net = SegNet::new(&config, &device).unwrap();
-        // Non-default statistics, as a trained network has.
-        for layer in net.encoder.iter_mut().flatten() {
-            let [c] = layer.bn.gamma.dims();
-            let values: Vec<f32> = (0..c).map(|i| 0.5 + 0.1 * i as f32).collect();
-            layer.bn.running_var = burn::module::RunningState::new(Tensor::from_floats(values.as_slice(), &device));
-            layer.bn.running_mean = burn::module::RunningState::new(Tensor::from_floats(values.as_slice(), &device).neg());
-        }
+        let (_, net) = small_with_statistics(&device, |i| -(0.5 + 0.1 * i as f32));
         let x = Tensor::<4>::random([1, 3, 64, 64], burn::tensor::Distribution::Uniform(-2.0, 2.0), &device);
         let want = net.forward(x.clone()).unwrap().into_data().try_to_vec::<f32>().unwrap();
         let wide = net.widened([4, 12, 16, 24, 8], &device).unwrap();

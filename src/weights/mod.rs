@@ -369,16 +369,8 @@ mod tests {
     fn half_storage_rounds_weights_only_and_keeps_outputs() {
         let device = Device::flex();
         let _exact = crate::nn::winograd::ModeGuard::new(crate::nn::winograd::Mode::Off);
-        let config = SegNetConfig { in_channels: 3, num_labels: 5, stages: [4, 6, 8, 8, 8] };
-        let mut net = SegNet::new(&config, &device).unwrap();
         // Trained-like running statistics, one mean below f16's range.
-        for layer in net.encoder.iter_mut().flatten() {
-            let [c] = layer.bn.gamma.dims();
-            let var: Vec<f32> = (0..c).map(|i| 0.5 + 0.1 * i as f32).collect();
-            let mean: Vec<f32> = (0..c).map(|i| if i == 0 { 1e-9 } else { -0.1 * i as f32 }).collect();
-            layer.bn.running_var = burn::module::RunningState::new(Tensor::from_floats(var.as_slice(), &device));
-            layer.bn.running_mean = burn::module::RunningState::new(Tensor::from_floats(mean.as_slice(), &device));
-        }
+        let (config, net) = crate::nn::segnet::small_with_statistics(&device, |i| if i == 0 { 1e-9 } else { -0.1 * i as f32 });
         let full = save_bytes(&net).unwrap();
         let half = to_half_bytes(&full).unwrap();
         // Two bytes saved per conv weight, give or take the container's 256-byte alignment of
