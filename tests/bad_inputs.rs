@@ -982,9 +982,9 @@ fn bundle_cases() -> Vec<Case> {
             }
             Some(s)
         })),
-        (POSENET, "SegNet's weights in f16", Box::new(|f| maskedfusion::weights::to_half_bytes(f.bundle().section(SEGNET).unwrap()).ok())),
+        (POSENET, "SegNet's weights in f16", Box::new(|f| Some(maskedfusion::weights::to_half_bytes(f.bundle().section(SEGNET).unwrap()).expect("an f16 copy")))),
         (POSENET, "the first half of its f16 copy", Box::new(|f| {
-            let s = maskedfusion::weights::to_half_bytes(f.bundle().section(POSENET).unwrap()).ok()?;
+            let s = maskedfusion::weights::to_half_bytes(f.bundle().section(POSENET).unwrap()).expect("an f16 copy");
             Some(s[..s.len() / 2].to_vec())
         })),
         (POSENET, "no section", Box::new(|_| None)),
