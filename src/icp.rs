@@ -57,7 +57,7 @@ pub struct IcpResult {
 #[derive(Debug, Clone)]
 pub struct KdTree {
     points: Vec<V3>,
-    /// Implicit tree over `points` (reordered): node = (range, split axis).
+    /// Implicit tree over `points` (reordered): node = (range, split axis and value).
     nodes: Vec<Node>,
 }
 
@@ -66,6 +66,8 @@ struct Node {
     start: usize,
     end: usize,
     axis: usize,
+    /// The split value on `axis`: the left child's points are ≤ it, the right child's ≥ it.
+    split: f64,
     left: u32,
     right: u32,
 }
@@ -119,9 +121,7 @@ impl KdTree {
             }
             return;
         }
-        let mid = (n.start + n.end) / 2;
-        let split = self.points[mid][n.axis];
-        let diff = q[n.axis] - split;
+        let diff = q[n.axis] - n.split;
         let (near, far) = if diff < 0.0 { (n.left, n.right) } else { (n.right, n.left) };
         self.search(near, q, best);
         if diff * diff < best.1 {
@@ -132,7 +132,7 @@ impl KdTree {
 
 fn build(pts: &mut [V3], start: usize, end: usize, nodes: &mut Vec<Node>) -> u32 {
     let id = nodes.len() as u32;
-    nodes.push(Node { start, end, axis: 0, left: NONE, right: NONE });
+    nodes.push(Node { start, end, axis: 0, split: 0.0, left: NONE, right: NONE });
     if end - start <= LEAF {
         return id;
     }
@@ -149,9 +149,13 @@ fn build(pts: &mut [V3], start: usize, end: usize, nodes: &mut Vec<Node>) -> u32
     let mid = slice.len() / 2;
     slice.select_nth_unstable_by(mid, |a, b| a[axis].total_cmp(&b[axis]));
     // Left: [start, start + mid) holds values ≤ the split; the split point starts the right half.
+    // The value is kept here: building the right child reorders its points, so the point at
+    // `start + mid` is no longer the split afterwards (reading it there pruned branches that
+    // held the nearest point).
+    let split = slice[mid][axis];
     let left = build(pts, start, start + mid, nodes);
     let right = build(pts, start + mid, end, nodes);
-    nodes[id as usize] = Node { start, end, axis, left, right };
+    nodes[id as usize] = Node { start, end, axis, split, left, right };
     id
 }
 
@@ -183,6 +187,14 @@ fn rms(pairs: &[(V3, V3, f64)], threshold: f64) -> (f64, usize) {
     if n == 0 { (f64::INFINITY, 0) } else { ((s / n as f64).sqrt(), n) }
 }
 
+/// Mean over the observed points of the squared pair distance, capped at `cap`² (a point without
+/// a pair costs the cap).
+fn truncated_cost(pairs: &[(V3, V3, f64)], cloud: &[V3], cap: f64) -> f64 {
+    let capped: f64 = pairs.iter().map(|p| p.2.min(cap).powi(2)).sum();
+    let unpaired = cloud.len().saturating_sub(pairs.len()) as f64 * cap * cap;
+    (capped + unpaired) / cloud.len().max(1) as f64
+}
+
 /// The share of the observed points `cloud` (camera frame) whose nearest model point under
 /// `pose` lies within `threshold` metres: how much of what the camera sees the posed model
 /// explains. 0 for an empty cloud or tree.
@@ -194,13 +206,44 @@ pub fn inlier_fraction(tree: &KdTree, cloud: &[V3], pose: &Pose, threshold: f64)
     inliers as f64 / cloud.len() as f64
 }
 
+/// The half-turns of a model about its three principal axes through its centroid (model frame):
+/// each maps the model onto itself where the shape is symmetric about that axis, and onto its
+/// mirror-image placement elsewhere, so `pose.compose(&turn)` is the pose a local fit cannot
+/// reach from `pose` when PoseNet put the object the wrong way round (a can's spout on the wrong
+/// side). `None` for fewer than 3 points or non-finite ones.
+pub fn principal_half_turns(points: &[V3]) -> Option<[Pose; 3]> {
+    if points.len() < 3 || points.iter().flatten().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let n = points.len() as f64;
+    let c: V3 = std::array::from_fn(|i| points.iter().map(|p| p[i]).sum::<f64>() / n);
+    let mut cov = [[0.0; 3]; 3];
+    for p in points {
+        let d = [p[0] - c[0], p[1] - c[1], p[2] - c[2]];
+        for (i, row) in cov.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v += d[i] * d[j] / n;
+            }
+        }
+    }
+    let (_, axes) = crate::pose::symmetric_eigen(cov)?;
+    Some(std::array::from_fn(|k| {
+        let u = [axes[0][k], axes[1][k], axes[2][k]];
+        // R = 2uuᵀ − I turns half a turn about u; t = c − R·c keeps the centroid in place.
+        let r: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| 2.0 * u[i] * u[j] - f64::from(u8::from(i == j))));
+        let t = std::array::from_fn(|i| c[i] - (0..3).map(|j| r[i][j] * c[j]).sum::<f64>());
+        Pose { rotation: r, translation: t }
+    }))
+}
+
 /// Refines `init` (model → camera) so that the model points `tree` fit the observed points
 /// `cloud` (camera frame, metres). Never fails: degenerate input returns `init` unchanged, with
 /// `improved: false`.
 pub fn refine(tree: &KdTree, cloud: &[V3], init: Pose, options: &IcpOptions) -> IcpResult {
     let cloud: Vec<V3> = cloud.iter().copied().filter(|p| p.iter().all(|v| v.is_finite())).collect();
     // `ps`: the pairs of the current pose (the input's first; each fit's after it).
-    let mut ps = pairs(tree, &cloud, &init);
+    let init_pairs = pairs(tree, &cloud, &init);
+    let mut ps = init_pairs.clone();
     let (rmse_before, n_before) = rms(&ps, options.max_distance);
     let unchanged = |iterations| IcpResult { pose: init, iterations, rmse_before, rmse_after: rmse_before, pairs: n_before, improved: false };
     if tree.is_empty() || n_before < options.min_pairs {
@@ -227,9 +270,12 @@ pub fn refine(tree: &KdTree, cloud: &[V3], init: Pose, options: &IcpOptions) -> 
         }
     }
     let (rmse_after, n_after) = rms(&ps, options.max_distance);
-    // Better means: a lower RMS over at least as many pairs within reach (a pose that fits a few
-    // points closely by drifting off the rest is not better).
-    if n_after >= n_before && rmse_after < rmse_before {
+    // Better means a lower truncated cost: each observed point costs its squared distance, capped
+    // at `max_distance`'s. A pose that fits a few points closely by drifting off the rest is not
+    // better; one that fits nearly all of them much more closely is, even if a stray point or
+    // two fell out of reach (requiring no fewer pairs in reach rejected such fits: 1 pair less
+    // of 1,036 kept a can 8 mm off its 4.5 mm fit).
+    if truncated_cost(&ps, &cloud, options.max_distance) < truncated_cost(&init_pairs, &cloud, options.max_distance) {
         IcpResult { pose, iterations: done, rmse_before, rmse_after, pairs: n_after, improved: true }
     } else {
         unchanged(done)
@@ -279,6 +325,7 @@ pub fn fit_rigid(pairs: &[(V3, V3)]) -> Option<Pose> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use glam::DVec3;
 
     fn rng(seed: &mut u64) -> f64 {
         *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
@@ -315,15 +362,80 @@ mod tests {
     }
 
     #[test]
+    fn half_turns_are_about_the_principal_axes_through_the_centroid() {
+        // A symmetric 10 × 6 × 3 cm box surface (no bump), rotated and moved off the origin:
+        // each of its half-turns must map it onto itself, keep its centroid, and turn by 180°
+        // about one of the box's rotated edges.
+        let placed = pose([1.0, 2.0, -0.5], 0.7, [0.01, -0.02, 0.005]);
+        let mut s = 3u64;
+        let half = [0.05, 0.03, 0.015];
+        let mut local = Vec::new();
+        for axis in 0..3 {
+            let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
+            for sign in [1.0, -1.0] {
+                for _ in 0..400 {
+                    let mut p = [0.0; 3];
+                    p[axis] = sign * half[axis];
+                    p[u] = (rng(&mut s) * 2.0 - 1.0) * half[u];
+                    p[v] = (rng(&mut s) * 2.0 - 1.0) * half[v];
+                    // Mirror every point through the box's three planes, so the sample is as
+                    // symmetric as the box.
+                    for m in 0..4u8 {
+                        let mut q = p;
+                        if m & 1 == 1 {
+                            q[u] = -q[u];
+                        }
+                        if m & 2 == 2 {
+                            q[v] = -q[v];
+                        }
+                        local.push(q);
+                        let mut r = q;
+                        r[axis] = -r[axis];
+                        local.push(r);
+                    }
+                }
+            }
+        }
+        let points: Vec<V3> = local.iter().map(|&p| placed.transform_point(p)).collect();
+        let tree = KdTree::new(&points);
+        let turns = principal_half_turns(&points).expect("a box has principal axes");
+        let centre = placed.translation;
+        let mut found = [false; 3];
+        for turn in &turns {
+            let moved = turn.transform_point(centre);
+            assert!(moved.iter().zip(centre).all(|(a, b)| (a - b).abs() < 1e-9), "centroid moved: {moved:?}");
+            // acos near π resolves only to about 1e-8.
+            assert!((turn.rotation_angle_to(&Pose::IDENTITY) - std::f64::consts::PI).abs() < 1e-6);
+            let worst = points.iter().map(|&p| tree.nearest(turn.transform_point(p)).expect("tree").1).fold(0.0, f64::max);
+            assert!(worst < 1e-9, "a half-turn does not map the box onto itself: {worst}");
+            // The axis (fixed by the turn) is one of the box's edges, rotated.
+            for (k, f) in found.iter_mut().enumerate() {
+                let mut e = [0.0; 3];
+                e[k] = 1.0;
+                let edge = placed.mat3() * DVec3::from_array(e);
+                if (turn.mat3() * edge - edge).length() < 1e-6 {
+                    *f = true;
+                }
+            }
+        }
+        assert_eq!(found, [true; 3]);
+        assert!(principal_half_turns(&points[..2]).is_none());
+        assert!(principal_half_turns(&[[0.0, 0.0, f64::NAN], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]).is_none());
+    }
+
+    #[test]
     fn kd_tree_finds_the_brute_force_nearest() {
-        let pts = model(500);
+        let pts = model(2000);
         let tree = KdTree::new(&pts);
         let mut s = 3u64;
-        for _ in 0..300 {
-            let q = [rng(&mut s) * 0.2 - 0.1, rng(&mut s) * 0.2 - 0.1, rng(&mut s) * 0.2 - 0.1];
+        // Queries in the box around the model, and near its surface (where ICP's queries are and
+        // where a wrongly pruned branch shows: the nearest point is close to the splits).
+        let mut queries: Vec<V3> = (0..300).map(|_| [rng(&mut s) * 0.2 - 0.1, rng(&mut s) * 0.2 - 0.1, rng(&mut s) * 0.2 - 0.1]).collect();
+        queries.extend(pts.iter().step_by(2).map(|p| p.map(|v| v + (rng(&mut s) - 0.5) * 0.004)));
+        for q in queries {
             let (_, d) = tree.nearest(q).unwrap();
             let brute = pts.iter().map(|&p| dist2(p, q)).fold(f64::INFINITY, f64::min);
-            assert_eq!(d, brute);
+            assert_eq!(d, brute, "query {q:?}");
         }
         assert!(KdTree::new(&[]).nearest([0.0; 3]).is_none());
         assert_eq!(KdTree::new(&[[f64::NAN, 0.0, 0.0], [1.0, 2.0, 3.0]]).len(), 1);
@@ -376,6 +488,36 @@ mod tests {
         assert!(r.improved && r.rmse_after < r.rmse_before);
         assert!(add(&init) > 0.012 && add(&r.pose) < 0.002, "ADD {} -> {}", add(&init), add(&r.pose));
         assert!(r.pose.rotation_angle_to(&truth) < 1.5f64.to_radians());
+    }
+
+    #[test]
+    fn icp_keeps_a_much_closer_fit_that_loses_a_stray_point() {
+        // The observed surface without noise, and one stray point that is within reach
+        // (`max_distance`, 12 mm for this object) of the model at the starting pose but not at
+        // the true one: converging loses its pair. The fit must still count as better.
+        let m = model(2000);
+        let tree = KdTree::new(&m);
+        let truth = pose([0.2, 1.0, 0.3], 0.7, [0.05, 0.02, 0.8]);
+        let init = truth.compose(&pose([1.0, 0.5, -0.2], 4f64.to_radians(), [0.004, -0.003, 0.002]));
+        let options = IcpOptions::for_diameter(30, 0.12);
+        let mut cloud: Vec<V3> = m.iter().map(|&p| truth.transform_point(p)).filter(|p| p[2] < truth.translation[2]).collect();
+        let reach = |pose: &Pose, q: V3| tree.nearest(pose.inverse().transform_point(q)).expect("tree").1.sqrt();
+        // Outward from the object's centre through each of its points at the starting pose.
+        let centre = DVec3::from_array(init.translation);
+        let stray = m
+            .iter()
+            .flat_map(|&p| {
+                let q = DVec3::from_array(init.transform_point(p));
+                (1..40).map(move |k| (centre + (q - centre) * (1.0 + 0.004 * f64::from(k))).to_array())
+            })
+            .find(|&q| reach(&init, q) < options.max_distance - 0.001 && reach(&truth, q) > options.max_distance + 0.001)
+            .expect("a point in reach of the start only");
+        cloud.push(stray);
+        let r = refine(&tree, &cloud, init, &options);
+        assert!(r.improved, "{r:?}");
+        assert!(r.pose.rotation_angle_to(&truth) < 0.5f64.to_radians());
+        assert!(r.pose.translation.iter().zip(truth.translation).all(|(a, b)| (a - b).abs() < 5e-4), "{r:?}");
+        assert!(reach(&r.pose, stray) > options.max_distance, "the case must lose the stray point's pair");
     }
 
     #[test]

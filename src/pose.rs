@@ -13,23 +13,23 @@ use serde::{Deserialize, Serialize};
 /// Quaternions with squared norm below this are treated as zero (the reference's `4·ε`).
 const QUATERNION_EPS: f64 = f64::EPSILON * 4.0;
 
-/// Unit eigenvector of the largest eigenvalue of a symmetric 4×4 matrix (cyclic Jacobi), sign
-/// chosen so that its first component is ≥ 0; `None` for a non-finite matrix.
-pub(crate) fn top_eigenvector(mut a: [[f64; 4]; 4]) -> Option<[f64; 4]> {
+/// Eigenvalues and unit eigenvectors (the columns of the second matrix) of a symmetric N×N
+/// matrix, by cyclic Jacobi rotations; `None` for a non-finite matrix.
+pub(crate) fn symmetric_eigen<const N: usize>(mut a: [[f64; N]; N]) -> Option<([f64; N], [[f64; N]; N])> {
     if a.iter().flatten().any(|v| !v.is_finite()) {
         return None;
     }
-    let mut v = [[0.0; 4]; 4];
+    let mut v = [[0.0; N]; N];
     for (i, row) in v.iter_mut().enumerate() {
         row[i] = 1.0;
     }
     for _sweep in 0..50 {
-        let off: f64 = (0..4).flat_map(|i| (0..4).filter(move |&j| j != i).map(move |j| (i, j))).map(|(i, j)| a[i][j] * a[i][j]).sum();
+        let off: f64 = (0..N).flat_map(|i| (0..N).filter(move |&j| j != i).map(move |j| (i, j))).map(|(i, j)| a[i][j] * a[i][j]).sum();
         if off < 1e-30 {
             break;
         }
-        for p in 0..4 {
-            for q in p + 1..4 {
+        for p in 0..N {
+            for q in p + 1..N {
                 if a[p][q].abs() < 1e-300 {
                     continue;
                 }
@@ -44,7 +44,7 @@ pub(crate) fn top_eigenvector(mut a: [[f64; 4]; 4]) -> Option<[f64; 4]> {
                     row[q] = s * akp + c * akq;
                 }
                 let (rp, rq) = (a[p], a[q]);
-                for k in 0..4 {
+                for k in 0..N {
                     a[p][k] = c * rp[k] - s * rq[k];
                     a[q][k] = s * rp[k] + c * rq[k];
                 }
@@ -56,7 +56,14 @@ pub(crate) fn top_eigenvector(mut a: [[f64; 4]; 4]) -> Option<[f64; 4]> {
             }
         }
     }
-    let best = (0..4).max_by(|&i, &j| a[i][i].total_cmp(&a[j][j]))?;
+    Some((std::array::from_fn(|i| a[i][i]), v))
+}
+
+/// Unit eigenvector of the largest eigenvalue of a symmetric 4×4 matrix, sign chosen so that its
+/// first component is ≥ 0; `None` for a non-finite matrix.
+pub(crate) fn top_eigenvector(a: [[f64; 4]; 4]) -> Option<[f64; 4]> {
+    let (values, v) = symmetric_eigen(a)?;
+    let best = (0..4).max_by(|&i, &j| values[i].total_cmp(&values[j]))?;
     let q = [v[0][best], v[1][best], v[2][best], v[3][best]];
     let norm = q.iter().map(|x| x * x).sum::<f64>().sqrt();
     (norm > 0.0 && norm.is_finite()).then(|| {
