@@ -15,13 +15,14 @@ export interface WasmOptions {
   icpIterations?: number;
   poseVote?: PoseVote;
   poseHypotheses?: number;
+  poseFlips?: boolean;
   segnetFlip?: boolean;
   segnetBlobs?: boolean;
   segnetGrow?: boolean;
   minDepthFit?: number | null;
 }
 
-const KNOWN_KEYS: ReadonlySet<string> = new Set(['refineIterations', 'classes', 'masks', 'minPixels', 'seed', 'icpIterations', 'poseVote', 'poseHypotheses', 'segnetFlip', 'segnetBlobs', 'segnetGrow', 'minDepthFit']);
+const KNOWN_KEYS: ReadonlySet<string> = new Set(['refineIterations', 'classes', 'masks', 'minPixels', 'seed', 'icpIterations', 'poseVote', 'poseHypotheses', 'poseFlips', 'segnetFlip', 'segnetBlobs', 'segnetGrow', 'minDepthFit']);
 const POSE_VOTES: ReadonlySet<string> = new Set<PoseVote>(['most-confident', 'mean']);
 const MAX_REFINE_ITERATIONS = 32;
 const MAX_ICP_ITERATIONS = 100;
@@ -39,7 +40,7 @@ export function readOptions(options: EstimateOptions | undefined): { wasm: WasmO
     if (!KNOWN_KEYS.has(key)) fail('INVALID_ARGUMENT', `unknown option '${key}' (known: ${[...KNOWN_KEYS].join(', ')})`);
   }
   const wasm: WasmOptions = {};
-  const { refineIterations, classes, minPixels, seed, icpIterations, poseVote, poseHypotheses, segnetFlip, segnetBlobs, segnetGrow, minDepthFit } = options;
+  const { refineIterations, classes, minPixels, seed, icpIterations, poseVote, poseHypotheses, poseFlips, segnetFlip, segnetBlobs, segnetGrow, minDepthFit } = options;
   if (refineIterations !== undefined) {
     if (!isCount(refineIterations) || refineIterations > MAX_REFINE_ITERATIONS) {
       fail('INVALID_ARGUMENT', `refineIterations must be an integer in 0..=${MAX_REFINE_ITERATIONS} (got ${String(refineIterations)})`);
@@ -77,6 +78,10 @@ export function readOptions(options: EstimateOptions | undefined): { wasm: WasmO
       fail('INVALID_ARGUMENT', `poseHypotheses must be an integer in 1..=${MAX_POSE_HYPOTHESES} (got ${String(poseHypotheses)})`);
     }
     wasm.poseHypotheses = poseHypotheses;
+  }
+  if (poseFlips !== undefined) {
+    if (typeof poseFlips !== 'boolean') fail('INVALID_ARGUMENT', `poseFlips must be true or false (got ${JSON.stringify(poseFlips) ?? String(poseFlips)})`);
+    wasm.poseFlips = poseFlips;
   }
   if (segnetFlip !== undefined) {
     if (typeof segnetFlip !== 'boolean') fail('INVALID_ARGUMENT', `segnetFlip must be true or false (got ${JSON.stringify(segnetFlip) ?? String(segnetFlip)})`);

@@ -247,6 +247,15 @@ export interface EstimateOptions {
    */
   poseHypotheses?: number;
   /**
+   * Not part of MaskedFusion. The chosen pose is also tried turned half a turn about each of
+   * the object's three principal axes (through its centroid), each polished by the ICP first
+   * (`icpIterations`); a turn replaces the pose when its {@link ObjectPose.depthFit} is higher
+   * by more than 0.02. It repairs poses that PoseNet put the wrong way round (a watering can's
+   * spout on the wrong side), which the ICP cannot undo. Three ICP runs more per object. Needs
+   * object meshes, else `INVALID_ARGUMENT`. Default false.
+   */
+  poseFlips?: boolean;
+  /**
    * SegNet also segments the frame mirrored left to right and its scores are averaged over both
    * (test-time augmentation): better masks for twice the segmentation time. Default false;
    * no effect when you supply `masks`.

@@ -43,8 +43,8 @@ render() { # name, render arguments
 render TEST --scenes 5 --images-per-scene 20 --seed 1000
 render CLUTTEST --distractors "$hope" --scenes 5 --images-per-scene 20 --seed 1011
 
-everything="--vote mean --icp 30 --hypotheses 8 --segnet-flip --segnet-blobs --segnet-grow"
-demo="--vote mean --icp 30 --hypotheses 8 --segnet-blobs --segnet-grow"
+everything="--vote mean --icp 30 --hypotheses 8 --flips --segnet-flip --segnet-blobs --segnet-grow"
+demo="--vote mean --icp 30 --hypotheses 8 --flips --segnet-blobs --segnet-grow"
 # row | split | masks | options (the card's rows, in its order)
 rows=(
   "test-gt|TEST|gt|"
@@ -59,15 +59,18 @@ rows=(
   "lmo-seg-icp|LMO|pipeline|--icp 30"
   "test-gt-vote|TEST|gt|--vote mean"
   "test-gt-vote-icp-hyp|TEST|gt|--vote mean --icp 30 --hypotheses 8"
+  "test-gt-vote-icp-hyp-flips|TEST|gt|--vote mean --icp 30 --hypotheses 8 --flips"
   "test-seg-vote|TEST|pipeline|--vote mean"
   "test-seg-vote-grow|TEST|pipeline|--vote mean --segnet-grow"
   "test-seg-all|TEST|pipeline|$everything"
   "test-seg-demo|TEST|pipeline|$demo"
   "test-seg-demo-filter|TEST|pipeline|$demo --min-pixels 500 --min-depth-fit -0.2"
   "clut-gt-vote-icp-hyp|CLUTTEST|gt|--vote mean --icp 30 --hypotheses 8"
+  "clut-gt-vote-icp-hyp-flips|CLUTTEST|gt|--vote mean --icp 30 --hypotheses 8 --flips"
   "clut-seg-vote-grow|CLUTTEST|pipeline|--vote mean --segnet-grow"
   "clut-seg-all|CLUTTEST|pipeline|$everything"
   "lmo-gt-vote-icp-hyp|LMO|gt|--vote mean --icp 30 --hypotheses 8"
+  "lmo-gt-vote-icp-hyp-flips|LMO|gt|--vote mean --icp 30 --hypotheses 8 --flips"
   "lmo-seg-vote-grow|LMO|pipeline|--vote mean --segnet-grow"
   "lmo-seg-all|LMO|pipeline|$everything"
 )

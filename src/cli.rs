@@ -987,6 +987,11 @@ struct PoseArgs {
     /// is polished by the ICP first when `--icp` > 0). Not part of MaskedFusion.
     #[arg(long, default_value_t = 1)]
     hypotheses: usize,
+    /// The chosen pose is also tried turned half a turn about each principal axis of the object
+    /// (polished by the ICP when `--icp` > 0); a turn that fits the depth clearly better wins.
+    /// Not part of MaskedFusion.
+    #[arg(long)]
+    flips: bool,
     /// SegNet masks: SegNet also sees the frame mirrored and averages its logits over both
     /// (test-time augmentation, twice the segmentation work).
     #[arg(long)]
@@ -1017,6 +1022,7 @@ impl PoseArgs {
             icp_iterations: self.icp,
             pose_vote: self.vote,
             pose_hypotheses: self.hypotheses,
+            pose_flips: self.flips,
             segnet_flip: self.segnet_flip,
             segnet_blobs: self.segnet_blobs,
             segnet_grow: self.segnet_grow,

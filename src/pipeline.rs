@@ -82,6 +82,13 @@ pub struct EstimateOptions {
     /// model points it puts in front of the frame's depth: [`ObjectPose::depth_fit`]) wins.
     /// Needs the bundle's object meshes. Not part of MaskedFusion.
     pub pose_hypotheses: usize,
+    /// The chosen pose is also tried turned half a turn about each of the object's three
+    /// principal axes (through its centroid; [`crate::icp::principal_half_turns`]), each polished
+    /// by the ICP when `icp_iterations > 0`; a turn replaces the pose when it fits the depth
+    /// clearly better ([`ObjectPose::depth_fit`] higher by more than 0.02). Repairs poses
+    /// PoseNet put the wrong way round, which no local fit undoes. Needs the bundle's object
+    /// meshes. Not part of MaskedFusion.
+    pub pose_flips: bool,
     /// SegNet also sees the frame mirrored left to right and its logits are averaged over both
     /// passes (test-time augmentation; twice the segmentation time). For the SegNet stage only:
     /// callers that build the segmenter themselves pass it to [`SegNetSegmenter::flip`].
@@ -112,6 +119,7 @@ impl Default for EstimateOptions {
             icp_iterations: 0,
             pose_vote: PoseVote::MostConfident,
             pose_hypotheses: 1,
+            pose_flips: false,
             segnet_flip: false,
             segnet_blobs: false,
             segnet_grow: false,
@@ -143,6 +151,10 @@ impl EstimateOptions {
         Ok(())
     }
 }
+
+/// How much better (in [`ObjectPose::depth_fit`]) a half-turn must fit than the pose it turns
+/// ([`EstimateOptions::pose_flips`]).
+const FLIP_MARGIN: f64 = 0.02;
 
 /// Upper bound of [`EstimateOptions::pose_hypotheses`] (the voted pose and every point hypothesis).
 pub const MAX_POSE_HYPOTHESES: usize = crate::nn::estimate::MAX_HYPOTHESES + 1;
@@ -428,11 +440,11 @@ impl Estimator {
         let q = est.pose();
         let mut pose = Pose { rotation: quaternion_matrix(q.q), translation: q.t };
         let t2 = now_ms();
-        let needs_model = options.icp_iterations > 0 || options.pose_hypotheses > 1;
+        let needs_model = options.icp_iterations > 0 || options.pose_hypotheses > 1 || options.pose_flips;
         let tree = self.icp_models.get(class_index).and_then(Option::as_ref);
         if needs_model && tree.is_none() {
             return Err(Error::InvalidArgument(format!(
-                "icpIterations and poseHypotheses need the model points of {}: the bundle has no mesh of it",
+                "icpIterations, poseHypotheses and poseFlips need the model points of {}: the bundle has no mesh of it",
                 class.name
             )));
         }
@@ -448,8 +460,8 @@ impl Estimator {
                 let icp_options = IcpOptions::for_diameter(options.icp_iterations, class.diameter);
                 let polish = |p: Pose| if options.icp_iterations > 0 { icp::refine(tree, &observed, p, &icp_options).pose } else { p };
                 pose = polish(pose);
+                let score = |p: &Pose| depth_fit(tree, &observed, &frame_depth, p, class.diameter);
                 if options.pose_hypotheses > 1 {
-                    let score = |p: &Pose| depth_fit(tree, &observed, &frame_depth, p, class.diameter);
                     let mut best = score(&pose);
                     // Under the paper's rule without refinement the first hypothesis is the voted
                     // pose itself: skip it rather than polish and score it twice.
@@ -464,6 +476,11 @@ impl Estimator {
                             pose = candidate;
                         }
                     }
+                    fit = Some(best);
+                }
+                if options.pose_flips {
+                    let (turned, best) = best_half_turn(tree, pose, fit.unwrap_or_else(|| score(&pose)), polish, score);
+                    pose = turned;
                     fit = Some(best);
                 }
                 icp_ms = now_ms() - t2;
@@ -959,6 +976,24 @@ fn fit_at(tree: &KdTree, observed: &[[f64; 3]], depth: &DepthView<'_>, pose: &Po
     explained - violated
 }
 
+/// [`EstimateOptions::pose_flips`]: of `pose` (whose [`depth_fit`] is `fit`) and its half-turns
+/// about the model's principal axes, each `polish`ed, the one that `score`s best, a turn only
+/// when it beats the pose by [`FLIP_MARGIN`]; with its score.
+fn best_half_turn(tree: &KdTree, pose: Pose, fit: f64, polish: impl Fn(Pose) -> Pose, score: impl Fn(&Pose) -> f64) -> (Pose, f64) {
+    let Some(turns) = icp::principal_half_turns(tree.points()) else { return (pose, fit) };
+    let (mut best, mut best_fit) = (pose, fit);
+    for turn in &turns {
+        let candidate = polish(pose.compose(turn));
+        let s = score(&candidate);
+        // By a margin: a nearly symmetric shape fits its half-turn almost as well, and a hair's
+        // difference in the depth is no reason to turn it.
+        if s > best_fit.max(fit + FLIP_MARGIN) {
+            (best, best_fit) = (candidate, s);
+        }
+    }
+    (best, best_fit)
+}
+
 /// A k-d tree over at most [`ICP_MODEL_POINTS`] of `vertices` (an even subsample), metres.
 fn icp_model(vertices: &[[f32; 3]]) -> KdTree {
     let stride = vertices.len().div_ceil(ICP_MODEL_POINTS).max(1);
@@ -1065,6 +1100,38 @@ mod tests {
         // model (about a quarter of the points over pixels with depth) in front of it.
         let ahead = fit(&Pose { translation: [0.0, 0.0, 0.48], ..truth });
         assert!(ahead < -0.2, "{ahead}");
+    }
+
+    /// `poseFlips`: a pose turned half a turn about one of the model's principal axes is turned
+    /// back (and polished by the ICP), and the true pose is kept as it is.
+    #[test]
+    fn half_turns_undo_a_pose_the_wrong_way_round() {
+        let model = lopsided_box();
+        let tree = KdTree::new(&model);
+        let (w, h) = (140, 140);
+        let k = crate::Intrinsics::new(500.0, 500.0, 70.0, 70.0).unwrap();
+        let truth = Pose { rotation: rotation(0, 150.0), translation: [0.0, 0.0, 0.5] };
+        let (depth, observed) = render(&model, &truth, &k, w, h);
+        let view = DepthView { depth: &depth, width: w, height: h, k: &k };
+        let diameter = (0.08f64.powi(2) + 0.04f64.powi(2) + 0.03f64.powi(2)).sqrt();
+        let score = |p: &Pose| depth_fit(&tree, &observed, &view, p, diameter);
+        let icp_options = IcpOptions::for_diameter(30, diameter);
+        let polish = |p: Pose| icp::refine(&tree, &observed, p, &icp_options).pose;
+        let (kept, kept_fit) = best_half_turn(&tree, truth, score(&truth), polish, score);
+        assert_eq!((kept, kept_fit), (truth, score(&truth)));
+        let turns = icp::principal_half_turns(tree.points()).unwrap();
+        for (i, turn) in turns.iter().enumerate() {
+            // A few millimetres and degrees off as well, as PoseNet's poses are.
+            let turned = truth.compose(turn).compose(&Pose { rotation: rotation(1, 4.0), translation: [0.0; 3] });
+            let t = turned.translation;
+            let wrong = Pose { translation: [t[0] + 0.003, t[1] - 0.002, t[2] + 0.004], ..turned };
+            assert!(wrong.rotation_angle_to(&truth).to_degrees() > 150.0);
+            let (back, fit) = best_half_turn(&tree, wrong, score(&wrong), polish, score);
+            assert!(back.rotation_angle_to(&truth).to_degrees() < 1.0, "turn {i}: {:.1}° off", back.rotation_angle_to(&truth).to_degrees());
+            // Within 3 mm: along the box's long side only its ends and the cube hold the ICP.
+            assert!(back.translation.iter().zip(truth.translation).all(|(a, b)| (a - b).abs() < 3e-3), "turn {i}: {:?}", back.translation);
+            assert!(fit > 0.95, "turn {i}: fit {fit}");
+        }
     }
 
     /// The default model (with its meshes), the rendered sample `synt-000003-000007` and its

@@ -227,9 +227,10 @@ fn pose_vote_options_parse_as_the_sdk_spells_them() {
     let default = serde_json::to_value(EstimateOptions::default()).unwrap();
     assert_eq!(default["poseVote"], "most-confident");
     assert_eq!(default["poseHypotheses"], 1);
-    let mean: EstimateOptions = serde_json::from_str(r#"{"poseVote": "mean", "icpIterations": 30, "poseHypotheses": 8}"#).unwrap();
-    assert_eq!((mean.pose_vote, mean.icp_iterations, mean.pose_hypotheses), (PoseVote::Mean, 30, 8));
-    for bad in [r#"{"poseVote": "median"}"#, r#"{"poseVote": "Mean"}"#, r#"{"poseVote": 1}"#] {
+    assert_eq!(default["poseFlips"], false);
+    let mean: EstimateOptions = serde_json::from_str(r#"{"poseVote": "mean", "icpIterations": 30, "poseHypotheses": 8, "poseFlips": true}"#).unwrap();
+    assert_eq!((mean.pose_vote, mean.icp_iterations, mean.pose_hypotheses, mean.pose_flips), (PoseVote::Mean, 30, 8, true));
+    for bad in [r#"{"poseVote": "median"}"#, r#"{"poseVote": "Mean"}"#, r#"{"poseVote": 1}"#, r#"{"poseFlips": 1}"#] {
         assert!(serde_json::from_str::<EstimateOptions>(bad).is_err(), "{bad}");
     }
 }
@@ -253,6 +254,9 @@ fn icp_needs_model_points_and_brings_the_default_models_poses_closer() {
     let hypotheses = EstimateOptions { refine_iterations: 0, pose_hypotheses: 4, ..Default::default() };
     let err = lite.estimate_poses_blocking(&frame, &ProvidedMasks(masks.clone()), &hypotheses).unwrap_err();
     assert!(matches!(err, maskedfusion::Error::InvalidArgument(_)) && err.to_string().contains("mesh"), "{err}");
+    let flips = EstimateOptions { refine_iterations: 0, pose_flips: true, ..Default::default() };
+    let err = lite.estimate_poses_blocking(&frame, &ProvidedMasks(masks.clone()), &flips).unwrap_err();
+    assert!(matches!(err, maskedfusion::Error::InvalidArgument(_)) && err.to_string().contains("poseFlips") && err.to_string().contains("mesh"), "{err}");
     // So do SegNet's depth blobs, which pose each candidate class with ICP.
     let blobs = EstimateOptions { refine_iterations: 0, segnet_blobs: true, ..Default::default() };
     let err = lite.estimate_poses_blocking(&frame, &lite.segmenter_for(&blobs).unwrap(), &blobs).unwrap_err();
