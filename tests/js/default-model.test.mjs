@@ -97,11 +97,11 @@ if (HAS_DEFAULT) {
     checkAgainstGroundTruth(t, `${SAMPLES[0].dir} (cpu, ICP)`, icp.objects, sample, bundle);
   });
 
-  test(`default model with poseHypotheses 8 and icpIterations 30 on ${SAMPLES[0].dir}: every object still passes`, async (t) => {
+  test(`default model with poseHypotheses 8, poseFlips and icpIterations 30 on ${SAMPLES[0].dir}: every object still passes`, async (t) => {
     const sample = loadSample(SAMPLES[0].dir);
-    const r = await estimate(sample.frame, { backend: 'cpu' }, { icpIterations: 30, poseHypotheses: 8, poseVote: 'mean' });
+    const r = await estimate(sample.frame, { backend: 'cpu' }, { icpIterations: 30, poseHypotheses: 8, poseFlips: true, poseVote: 'mean' });
     assert.ok(r.objects.every((o) => o.timings.icpMs > 0), 'icpMs');
-    checkAgainstGroundTruth(t, `${SAMPLES[0].dir} (cpu, ICP, 8 hypotheses)`, r.objects, sample, bundle);
+    checkAgainstGroundTruth(t, `${SAMPLES[0].dir} (cpu, ICP, 8 hypotheses, half-turns)`, r.objects, sample, bundle);
   });
 
   test(`default model with minDepthFit on ${SAMPLES[0].dir} through SegNet: keeps exactly the poses that fit at least that well`, async () => {
