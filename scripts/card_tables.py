@@ -32,19 +32,25 @@ OPTIONS = [
     ("test-gt-vote", "annotated, vote"),
     ("test-gt-vote-icp-hyp", "annotated, vote, ICP 30, 8 hypotheses"),
     ("test-gt-vote-icp-hyp-flips", "annotated, vote, ICP 30, 8 hypotheses, half-turns"),
+    ("test-gt-vote-icp100-hyp-flips", "annotated, vote, ICP 100, 8 hypotheses, half-turns"),
     ("test-seg-vote", "SegNet, vote"),
     ("test-seg-vote-grow", "SegNet, vote, growth"),
     ("test-seg-all", "SegNet, everything"),
+    ("test-seg-all-icp100", "SegNet, everything with ICP 100"),
     ("test-seg-demo", "SegNet, the demo page's options"),
     ("test-seg-demo-filter", "SegNet, the demo page's options and filter"),
     ("clut-gt-vote-icp-hyp", "annotated, vote, ICP 30, 8 hypotheses"),
     ("clut-gt-vote-icp-hyp-flips", "annotated, vote, ICP 30, 8 hypotheses, half-turns"),
+    ("clut-gt-vote-icp100-hyp-flips", "annotated, vote, ICP 100, 8 hypotheses, half-turns"),
     ("clut-seg-vote-grow", "SegNet, vote, growth"),
     ("clut-seg-all", "SegNet, everything"),
+    ("clut-seg-all-icp100", "SegNet, everything with ICP 100"),
     ("lmo-gt-vote-icp-hyp", "annotated, vote, ICP 30, 8 hypotheses"),
     ("lmo-gt-vote-icp-hyp-flips", "annotated, vote, ICP 30, 8 hypotheses, half-turns"),
+    ("lmo-gt-vote-icp100-hyp-flips", "annotated, vote, ICP 100, 8 hypotheses, half-turns"),
     ("lmo-seg-vote-grow", "SegNet, vote, growth"),
     ("lmo-seg-all", "SegNet, everything"),
+    ("lmo-seg-all-icp100", "SegNet, everything with ICP 100"),
 ]
 IOU = [
     ("test-seg", "SegNet (the paper's clean-up)"),
@@ -57,8 +63,8 @@ IOU = [
     ("lmo-seg-vote-grow", "growth"),
     ("lmo-seg-all", "everything"),
 ]
-YCB = ["test-gt", "test-gt-icp", "test-seg", "test-seg-icp", "test-gt-vote", "test-gt-vote-icp-hyp", "test-gt-vote-icp-hyp-flips",
-       "test-seg-vote-grow", "test-seg-all", "clut-gt", "clut-seg", "lmo-gt", "lmo-gt-icp", "lmo-seg",
+YCB = ["test-gt", "test-gt-icp", "test-seg", "test-seg-icp", "test-gt-vote", "test-gt-vote-icp-hyp", "test-gt-vote-icp-hyp-flips", "test-gt-vote-icp100-hyp-flips",
+       "test-seg-vote-grow", "test-seg-all", "test-seg-all-icp100", "clut-gt", "clut-seg", "lmo-gt", "lmo-gt-icp", "lmo-seg",
        "lmo-seg-all"]
 LABELS = dict(PAPER + OPTIONS)
 
