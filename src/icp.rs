@@ -1,5 +1,5 @@
-//! Depth-based pose polishing: trimmed point-to-point ICP of an object's model points against the
-//! observed points of its mask.
+//! Depth-based pose polishing: trimmed ICP of an object's model points against the observed points
+//! of its mask (point-to-plane where the model points have normals, point-to-point otherwise).
 //!
 //! Not part of MaskedFusion; an optional last step after PoseNet (and the refiner), off by default
 //! (`EstimateOptions::icp_iterations`). It only moves a pose locally: it corrects small rotation
@@ -7,9 +7,12 @@
 //! cannot repair a pose that is far off. Each iteration pairs every observed point with its
 //! nearest model point (a k-d tree over the model points, in the model frame), keeps the pairs
 //! within a threshold that shrinks with the fit (three times the median pair distance, within
-//! `[min_distance, max_distance]`), and solves the best rigid motion of those pairs in closed form
-//! (Horn's quaternion method). The result is kept only if it fits the observed points better than
-//! the input pose does, measured on the same terms.
+//! `[min_distance, max_distance]`), and moves the model to fit those pairs: with model normals
+//! ([`KdTree::with_normals`]) one Gauss-Newton step of the point-to-plane distance (the observed
+//! point's distance to the model point's tangent plane, linearised about the observed points'
+//! centroid), which slides along flat parts instead of crawling; without, the best rigid motion
+//! of the pairs in closed form (Horn's quaternion method). The result is kept only if it fits
+//! the observed points better than the input pose does (truncated point-to-point cost).
 
 use crate::pose::{Pose, quaternion_matrix};
 
@@ -57,6 +60,8 @@ pub struct IcpResult {
 #[derive(Debug, Clone)]
 pub struct KdTree {
     points: Vec<V3>,
+    /// Unit normal of each point (same order), or empty.
+    normals: Vec<V3>,
     /// Implicit tree over `points` (reordered): node = (range, split axis and value).
     nodes: Vec<Node>,
 }
@@ -78,13 +83,41 @@ const NONE: u32 = u32::MAX;
 impl KdTree {
     /// Builds the tree; non-finite points are dropped.
     pub fn new(points: &[V3]) -> Self {
-        let mut pts: Vec<V3> = points.iter().copied().filter(|p| p.iter().all(|v| v.is_finite())).collect();
+        Self::build_from(points).0
+    }
+
+    /// The tree and, for each of its points, the index of the input point it is.
+    fn build_from(points: &[V3]) -> (Self, Vec<usize>) {
+        let mut items: Vec<(V3, usize)> = points.iter().copied().enumerate().filter(|(_, p)| p.iter().all(|v| v.is_finite())).map(|(i, p)| (p, i)).collect();
         let mut nodes = Vec::new();
-        if !pts.is_empty() {
-            let n = pts.len();
-            build(&mut pts, 0, n, &mut nodes);
+        if !items.is_empty() {
+            let n = items.len();
+            build(&mut items, 0, n, &mut nodes);
         }
-        Self { points: pts, nodes }
+        let order = items.iter().map(|&(_, i)| i).collect();
+        (Self { points: items.into_iter().map(|(p, _)| p).collect(), normals: Vec::new(), nodes }, order)
+    }
+
+    /// A tree whose points carry unit normals (`normals[i]` for `points[i]`), for point-to-plane
+    /// ICP. Points with a non-finite or zero normal are dropped with the non-finite points; `None`
+    /// when the lengths differ.
+    pub fn with_normals(points: &[V3], normals: &[V3]) -> Option<Self> {
+        if points.len() != normals.len() {
+            return None;
+        }
+        let unit = |n: V3| {
+            let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+            (l > 0.0 && l.is_finite()).then(|| n.map(|v| v / l))
+        };
+        let (kept, units): (Vec<V3>, Vec<V3>) = points.iter().zip(normals).filter_map(|(&p, &n)| unit(n).map(|u| (p, u))).unzip();
+        let (mut tree, order) = Self::build_from(&kept);
+        tree.normals = order.into_iter().map(|i| units[i]).collect();
+        Some(tree)
+    }
+
+    /// Whether the points carry normals.
+    pub fn has_normals(&self) -> bool {
+        !self.normals.is_empty()
     }
 
     pub fn len(&self) -> usize {
@@ -102,12 +135,17 @@ impl KdTree {
 
     /// The nearest point to `q` and its squared distance; `None` for an empty tree.
     pub fn nearest(&self, q: V3) -> Option<(V3, f64)> {
+        self.nearest_index(q).map(|(i, d2)| (self.points[i], d2))
+    }
+
+    /// The index (in [`Self::points`]) of the nearest point to `q` and its squared distance.
+    fn nearest_index(&self, q: V3) -> Option<(usize, f64)> {
         if self.nodes.is_empty() {
             return None;
         }
         let mut best = (0usize, f64::INFINITY);
         self.search(0, q, &mut best);
-        Some((self.points[best.0], best.1))
+        Some(best)
     }
 
     fn search(&self, node: u32, q: V3, best: &mut (usize, f64)) {
@@ -130,7 +168,7 @@ impl KdTree {
     }
 }
 
-fn build(pts: &mut [V3], start: usize, end: usize, nodes: &mut Vec<Node>) -> u32 {
+fn build(pts: &mut [(V3, usize)], start: usize, end: usize, nodes: &mut Vec<Node>) -> u32 {
     let id = nodes.len() as u32;
     nodes.push(Node { start, end, axis: 0, split: 0.0, left: NONE, right: NONE });
     if end - start <= LEAF {
@@ -139,7 +177,7 @@ fn build(pts: &mut [V3], start: usize, end: usize, nodes: &mut Vec<Node>) -> u32
     let slice = &mut pts[start..end];
     let mut lo = [f64::INFINITY; 3];
     let mut hi = [f64::NEG_INFINITY; 3];
-    for p in slice.iter() {
+    for (p, _) in slice.iter() {
         for k in 0..3 {
             lo[k] = lo[k].min(p[k]);
             hi[k] = hi[k].max(p[k]);
@@ -147,12 +185,12 @@ fn build(pts: &mut [V3], start: usize, end: usize, nodes: &mut Vec<Node>) -> u32
     }
     let axis = (0..3).max_by(|&a, &b| (hi[a] - lo[a]).total_cmp(&(hi[b] - lo[b]))).unwrap_or(0);
     let mid = slice.len() / 2;
-    slice.select_nth_unstable_by(mid, |a, b| a[axis].total_cmp(&b[axis]));
+    slice.select_nth_unstable_by(mid, |a, b| a.0[axis].total_cmp(&b.0[axis]));
     // Left: [start, start + mid) holds values ≤ the split; the split point starts the right half.
     // The value is kept here: building the right child reorders its points, so the point at
     // `start + mid` is no longer the split afterwards (reading it there pruned branches that
     // held the nearest point).
-    let split = slice[mid][axis];
+    let split = slice[mid].0[axis];
     let left = build(pts, start, start + mid, nodes);
     let right = build(pts, start + mid, end, nodes);
     nodes[id as usize] = Node { start, end, axis, split, left, right };
@@ -164,19 +202,19 @@ fn dist2(a: V3, b: V3) -> f64 {
 }
 
 /// Pairs of each observed point (camera frame) with its nearest model point (model frame) under
-/// `pose`, as (observed, model, distance).
-fn pairs(tree: &KdTree, cloud: &[V3], pose: &Pose) -> Vec<(V3, V3, f64)> {
+/// `pose`, as (observed, index of the model point in `tree.points()`, distance).
+fn pairs(tree: &KdTree, cloud: &[V3], pose: &Pose) -> Vec<(V3, usize, f64)> {
     let inv = pose.inverse();
     cloud
         .iter()
         .filter_map(|&p| {
-            let (q, d2) = tree.nearest(inv.transform_point(p))?;
-            Some((p, q, d2.sqrt()))
+            let (i, d2) = tree.nearest_index(inv.transform_point(p))?;
+            Some((p, i, d2.sqrt()))
         })
         .collect()
 }
 
-fn rms(pairs: &[(V3, V3, f64)], threshold: f64) -> (f64, usize) {
+fn rms(pairs: &[(V3, usize, f64)], threshold: f64) -> (f64, usize) {
     let (mut s, mut n) = (0.0, 0usize);
     for &(_, _, d) in pairs {
         if d <= threshold {
@@ -189,7 +227,7 @@ fn rms(pairs: &[(V3, V3, f64)], threshold: f64) -> (f64, usize) {
 
 /// Mean over the observed points of the squared pair distance, capped at `cap`² (a point without
 /// a pair costs the cap).
-fn truncated_cost(pairs: &[(V3, V3, f64)], cloud: &[V3], cap: f64) -> f64 {
+fn truncated_cost(pairs: &[(V3, usize, f64)], cloud: &[V3], cap: f64) -> f64 {
     let capped: f64 = pairs.iter().map(|p| p.2.min(cap).powi(2)).sum();
     let unpaired = cloud.len().saturating_sub(pairs.len()) as f64 * cap * cap;
     (capped + unpaired) / cloud.len().max(1) as f64
@@ -260,8 +298,14 @@ pub fn refine(tree: &KdTree, cloud: &[V3], init: Pose, options: &IcpOptions) -> 
         let mid = ds.len() / 2;
         let median = *ds.select_nth_unstable_by(mid, f64::total_cmp).1;
         let threshold = (3.0 * median).clamp(options.min_distance, options.max_distance);
-        let kept: Vec<(V3, V3)> = ps.iter().filter(|p| p.2 <= threshold).map(|p| (p.0, p.1)).collect();
-        let Some(next) = fit_rigid(&kept) else { break };
+        let kept: Vec<&(V3, usize, f64)> = ps.iter().filter(|p| p.2 <= threshold).collect();
+        let plane = if tree.has_normals() {
+            let planes: Vec<(V3, V3, V3)> = kept.iter().map(|p| (p.0, tree.points[p.1], tree.normals[p.1])).collect();
+            point_to_plane_step(&planes, &pose)
+        } else {
+            None
+        };
+        let Some(next) = plane.or_else(|| fit_rigid(&kept.iter().map(|p| (p.0, tree.points[p.1])).collect::<Vec<_>>())) else { break };
         let step = next.translation.iter().zip(pose.translation).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) + next.rotation_angle_to(&pose);
         pose = next;
         ps = pairs(tree, &cloud, &pose);
@@ -280,6 +324,71 @@ pub fn refine(tree: &KdTree, cloud: &[V3], init: Pose, options: &IcpOptions) -> 
     } else {
         unchanged(done)
     }
+}
+
+/// One Gauss-Newton step of point-to-plane ICP from `pose`: the small rotation ω (about the
+/// observed points' centroid c) and translation δ minimising `Σ ((R·m + t − o)·(R·n))²` over
+/// `(o, m, n)` (observed point, model point, its unit normal; the normal turns with the model, so
+/// the rotation's Jacobian is `(o − c) × n`). `None` for fewer than 6 pairs or a singular system
+/// (a plane or a cylinder leaves directions unconstrained: point-to-point takes that step).
+fn point_to_plane_step(pairs: &[(V3, V3, V3)], pose: &Pose) -> Option<Pose> {
+    use glam::{DMat3, DVec3};
+    if pairs.len() < 6 {
+        return None;
+    }
+    let r = pose.mat3();
+    let c = pairs.iter().fold(DVec3::ZERO, |a, (o, _, _)| a + DVec3::from_array(*o)) / pairs.len() as f64;
+    let (mut a, mut b) = ([[0.0f64; 6]; 6], [0.0f64; 6]);
+    for (o, m, nm) in pairs {
+        let n = r * DVec3::from_array(*nm);
+        let o = DVec3::from_array(*o);
+        let residual = (DVec3::from_array(pose.transform_point(*m)) - o).dot(n);
+        let w = (o - c).cross(n);
+        let j = [w.x, w.y, w.z, n.x, n.y, n.z];
+        for (i, row) in a.iter_mut().enumerate() {
+            for (k, v) in row.iter_mut().enumerate() {
+                *v += j[i] * j[k];
+            }
+            b[i] -= j[i] * residual;
+        }
+    }
+    let x = solve6(a, b)?;
+    let w = DVec3::new(x[0], x[1], x[2]);
+    let angle = w.length();
+    let turn = if angle > 1e-12 { DMat3::from_axis_angle(w / angle, angle) } else { DMat3::IDENTITY };
+    let t = turn * (DVec3::from_array(pose.translation) - c) + c + DVec3::new(x[3], x[4], x[5]);
+    let rotation = (turn * r).transpose().to_cols_array_2d();
+    (rotation.iter().flatten().chain(t.as_ref()).all(|v| v.is_finite())).then_some(Pose { rotation, translation: t.to_array() })
+}
+
+/// `x` with `a·x = b` (Gaussian elimination, partial pivoting); `None` when `a` is singular
+/// relative to its largest diagonal entry.
+fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> Option<[f64; 6]> {
+    let scale = (0..6).map(|i| a[i][i]).fold(0.0, f64::max);
+    if !(scale > 0.0 && scale.is_finite()) {
+        return None;
+    }
+    for col in 0..6 {
+        let pivot = (col..6).max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs()))?;
+        if a[pivot][col].abs() < 1e-9 * scale {
+            return None;
+        }
+        a.swap(col, pivot);
+        b.swap(col, pivot);
+        for row in col + 1..6 {
+            let f = a[row][col] / a[col][col];
+            for k in col..6 {
+                a[row][k] -= f * a[col][k];
+            }
+            b[row] -= f * b[col];
+        }
+    }
+    let mut x = [0.0; 6];
+    for i in (0..6).rev() {
+        let s: f64 = (i + 1..6).map(|k| a[i][k] * x[k]).sum();
+        x[i] = (b[i] - s) / a[i][i];
+    }
+    Some(x)
 }
 
 /// The rigid motion `(R, t)` minimising `Σ |R·m + t − o|²` over pairs `(o, m)` (Horn 1987: the
@@ -488,6 +597,46 @@ mod tests {
         assert!(r.improved && r.rmse_after < r.rmse_before);
         assert!(add(&init) > 0.012 && add(&r.pose) < 0.002, "ADD {} -> {}", add(&init), add(&r.pose));
         assert!(r.pose.rotation_angle_to(&truth) < 1.5f64.to_radians());
+    }
+
+    /// The box of `model` with each point's face normal (the step's top face: +z).
+    fn model_normals(m: &[V3]) -> Vec<V3> {
+        let half = [0.05, 0.03, 0.015];
+        m.iter()
+            .map(|p| {
+                // The face a point lies on: the coordinate at its half size (the step's top at +z).
+                let axis = (0..3).find(|&k| (p[k].abs() - half[k]).abs() < 1e-9).unwrap_or(2);
+                let mut n = [0.0; 3];
+                n[axis] = p[axis].signum();
+                n
+            })
+            .collect()
+    }
+
+    #[test]
+    fn point_to_plane_converges_in_few_iterations() {
+        // The noisy, outlier-laden view of the first ICP test, from the same start 12° and 1.5 cm
+        // off: with normals 10 iterations reach the pose closely; without, the same 10 leave it
+        // farther (point-to-point crawls along the faces).
+        let m = model(2000);
+        let truth = pose([0.2, 1.0, 0.3], 0.7, [0.05, 0.02, 0.8]);
+        let cloud = observed(&truth, &model(3000));
+        let init = truth.compose(&pose([1.0, 0.5, -0.2], 12f64.to_radians(), [0.0; 3]));
+        let init = Pose { translation: [init.translation[0] + 0.012, init.translation[1] - 0.008, init.translation[2] + 0.005], ..init };
+        let add = |p: &Pose| m.iter().map(|&x| dist2(p.transform_point(x), truth.transform_point(x)).sqrt()).sum::<f64>() / m.len() as f64;
+        let planes = KdTree::with_normals(&m, &model_normals(&m)).unwrap();
+        assert!(planes.has_normals() && planes.len() == m.len());
+        let options = IcpOptions::for_diameter(10, 0.12);
+        let plane = refine(&planes, &cloud, init, &options);
+        let point = refine(&KdTree::new(&m), &cloud, init, &options);
+        assert!(plane.improved && add(&plane.pose) < 0.001, "ADD {}", add(&plane.pose));
+        assert!(plane.pose.rotation_angle_to(&truth) < 0.5f64.to_radians());
+        assert!(add(&plane.pose) < add(&point.pose), "{} vs {}", add(&plane.pose), add(&point.pose));
+        // Mismatched lengths are refused; zero normals drop their points.
+        assert!(KdTree::with_normals(&m, &model_normals(&m)[..10]).is_none());
+        let mut zero = model_normals(&m);
+        zero[0] = [0.0; 3];
+        assert_eq!(KdTree::with_normals(&m, &zero).unwrap().len(), m.len() - 1);
     }
 
     #[test]

@@ -257,7 +257,7 @@ impl Estimator {
             .classes
             .iter()
             .map(|c| match bundle.mesh(c.obj_id) {
-                Some(mesh) => mesh.map(|m| Some(icp_model(&m.vertices))),
+                Some(mesh) => mesh.map(|m| Some(icp_model(&m))),
                 None => Ok(None),
             })
             .collect::<Result<Vec<_>>>()?;
@@ -994,11 +994,30 @@ fn best_half_turn(tree: &KdTree, pose: Pose, fit: f64, polish: impl Fn(Pose) -> 
     (best, best_fit)
 }
 
-/// A k-d tree over at most [`ICP_MODEL_POINTS`] of `vertices` (an even subsample), metres.
-fn icp_model(vertices: &[[f32; 3]]) -> KdTree {
-    let stride = vertices.len().div_ceil(ICP_MODEL_POINTS).max(1);
-    let points: Vec<[f64; 3]> = vertices.iter().step_by(stride).map(|v| v.map(f64::from)).collect();
-    KdTree::new(&points)
+/// A k-d tree over at most [`ICP_MODEL_POINTS`] of the mesh's vertices (an even subsample),
+/// metres, with each vertex's normal (the area-weighted sum of its faces' normals) for
+/// point-to-plane ICP; vertices on no face are left out. A mesh without faces gives its
+/// vertices without normals (point-to-point ICP).
+fn icp_model(mesh: &crate::mesh::Mesh) -> KdTree {
+    let v = &mesh.vertices;
+    let at = |i: usize| glam::DVec3::new(f64::from(v[i][0]), f64::from(v[i][1]), f64::from(v[i][2]));
+    let mut normals = vec![glam::DVec3::ZERO; v.len()];
+    for f in &mesh.faces {
+        let [a, b, c] = f.map(|i| i as usize);
+        if a < v.len() && b < v.len() && c < v.len() {
+            let n = (at(b) - at(a)).cross(at(c) - at(a));
+            for i in [a, b, c] {
+                normals[i] += n;
+            }
+        }
+    }
+    let stride = v.len().div_ceil(ICP_MODEL_POINTS).max(1);
+    let points: Vec<[f64; 3]> = v.iter().step_by(stride).map(|p| p.map(f64::from)).collect();
+    let normals: Vec<[f64; 3]> = normals.iter().step_by(stride).map(|n| n.to_array()).collect();
+    match KdTree::with_normals(&points, &normals) {
+        Some(tree) if !tree.is_empty() => tree,
+        _ => KdTree::new(&points),
+    }
 }
 
 #[cfg(test)]
