@@ -25,7 +25,8 @@ const sets = [
   ['+ segnetGrow', { ...base, segnetGrow: true }],
   ['+ segnetFlip', { ...base, segnetFlip: true }],
   ['+ icpIterations 30, poseHypotheses 8', { ...base, icpIterations: 30, poseHypotheses: 8 }],
-  ['everything (ICP 30, 8 hypotheses, mirror, blobs, growth)', { ...base, icpIterations: 30, poseHypotheses: 8, segnetFlip: true, segnetBlobs: true, segnetGrow: true }],
+  ['+ icpIterations 30, poseHypotheses 8, poseFlips', { ...base, icpIterations: 30, poseHypotheses: 8, poseFlips: true }],
+  ['everything (ICP 30, 8 hypotheses, half-turns, mirror, blobs, growth)', { ...base, icpIterations: 30, poseHypotheses: 8, poseFlips: true, segnetFlip: true, segnetBlobs: true, segnetGrow: true }],
 ];
 const frames = SAMPLES.map((s) => loadSample(s.dir).frame);
 
