@@ -25,8 +25,9 @@ const sets = [
   ['+ segnetGrow', { ...base, segnetGrow: true }],
   ['+ segnetFlip', { ...base, segnetFlip: true }],
   ['+ icpIterations 30, poseHypotheses 8', { ...base, icpIterations: 30, poseHypotheses: 8 }],
-  ['+ icpIterations 30, poseHypotheses 8, poseFlips', { ...base, icpIterations: 30, poseHypotheses: 8, poseFlips: true }],
-  ['everything (ICP 30, 8 hypotheses, half-turns, mirror, blobs, growth)', { ...base, icpIterations: 30, poseHypotheses: 8, poseFlips: true, segnetFlip: true, segnetBlobs: true, segnetGrow: true }],
+  ['+ icpIterations 30, poseHypotheses 8, poseTurns 2 (half-turns)', { ...base, icpIterations: 30, poseHypotheses: 8, poseTurns: 2 }],
+  ['+ icpIterations 30, poseHypotheses 8, poseTurns 4 (quarter turns)', { ...base, icpIterations: 30, poseHypotheses: 8, poseTurns: 4 }],
+  ['everything (ICP 30, 8 hypotheses, quarter turns, mirror, blobs, growth)', { ...base, icpIterations: 30, poseHypotheses: 8, poseTurns: 4, segnetFlip: true, segnetBlobs: true, segnetGrow: true }],
 ];
 const frames = SAMPLES.map((s) => loadSample(s.dir).frame);
 

@@ -15,6 +15,7 @@ export interface WasmOptions {
   icpIterations?: number;
   poseVote?: PoseVote;
   poseHypotheses?: number;
+  poseTurns?: number;
   poseFlips?: boolean;
   segnetFlip?: boolean;
   segnetBlobs?: boolean;
@@ -22,10 +23,11 @@ export interface WasmOptions {
   minDepthFit?: number | null;
 }
 
-const KNOWN_KEYS: ReadonlySet<string> = new Set(['refineIterations', 'classes', 'masks', 'minPixels', 'seed', 'icpIterations', 'poseVote', 'poseHypotheses', 'poseFlips', 'segnetFlip', 'segnetBlobs', 'segnetGrow', 'minDepthFit']);
+const KNOWN_KEYS: ReadonlySet<string> = new Set(['refineIterations', 'classes', 'masks', 'minPixels', 'seed', 'icpIterations', 'poseVote', 'poseHypotheses', 'poseTurns', 'poseFlips', 'segnetFlip', 'segnetBlobs', 'segnetGrow', 'minDepthFit']);
 const POSE_VOTES: ReadonlySet<string> = new Set<PoseVote>(['most-confident', 'mean']);
 const MAX_REFINE_ITERATIONS = 32;
 const MAX_ICP_ITERATIONS = 100;
+const MAX_POSE_TURNS = 12;
 const MAX_POSE_HYPOTHESES = 17;
 
 function isCount(v: unknown): v is number {
@@ -40,7 +42,7 @@ export function readOptions(options: EstimateOptions | undefined): { wasm: WasmO
     if (!KNOWN_KEYS.has(key)) fail('INVALID_ARGUMENT', `unknown option '${key}' (known: ${[...KNOWN_KEYS].join(', ')})`);
   }
   const wasm: WasmOptions = {};
-  const { refineIterations, classes, minPixels, seed, icpIterations, poseVote, poseHypotheses, poseFlips, segnetFlip, segnetBlobs, segnetGrow, minDepthFit } = options;
+  const { refineIterations, classes, minPixels, seed, icpIterations, poseVote, poseHypotheses, poseTurns, poseFlips, segnetFlip, segnetBlobs, segnetGrow, minDepthFit } = options;
   if (refineIterations !== undefined) {
     if (!isCount(refineIterations) || refineIterations > MAX_REFINE_ITERATIONS) {
       fail('INVALID_ARGUMENT', `refineIterations must be an integer in 0..=${MAX_REFINE_ITERATIONS} (got ${String(refineIterations)})`);
@@ -78,6 +80,12 @@ export function readOptions(options: EstimateOptions | undefined): { wasm: WasmO
       fail('INVALID_ARGUMENT', `poseHypotheses must be an integer in 1..=${MAX_POSE_HYPOTHESES} (got ${String(poseHypotheses)})`);
     }
     wasm.poseHypotheses = poseHypotheses;
+  }
+  if (poseTurns !== undefined) {
+    if (!isCount(poseTurns) || poseTurns === 1 || poseTurns > MAX_POSE_TURNS) {
+      fail('INVALID_ARGUMENT', `poseTurns must be 0 (off) or an integer in 2..=${MAX_POSE_TURNS} (got ${String(poseTurns)})`);
+    }
+    wasm.poseTurns = poseTurns;
   }
   if (poseFlips !== undefined) {
     if (typeof poseFlips !== 'boolean') fail('INVALID_ARGUMENT', `poseFlips must be true or false (got ${JSON.stringify(poseFlips) ?? String(poseFlips)})`);

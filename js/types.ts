@@ -247,12 +247,20 @@ export interface EstimateOptions {
    */
   poseHypotheses?: number;
   /**
-   * Not part of MaskedFusion. The chosen pose is also tried turned half a turn about each of
-   * the object's three principal axes (through its centroid), each polished by the ICP first
-   * (`icpIterations`); a turn replaces the pose when its {@link ObjectPose.depthFit} is higher
-   * by more than 0.02. It repairs poses that PoseNet put the wrong way round (a watering can's
-   * spout on the wrong side), which the ICP cannot undo. Three ICP runs more per object. Needs
-   * object meshes, else `INVALID_ARGUMENT`. Default false.
+   * Not part of MaskedFusion. Turns tried per principal axis, 0 (off, default) or 2..=12: the
+   * chosen pose is also tried turned by k/n of a full turn (k = 1..n−1) about each of the
+   * object's three principal axes (through its centroid): 2 = the half-turns, 4 = quarter
+   * turns as well (9 turns). Each turn gets a short ICP (10 iterations, when `icpIterations` >
+   * 0), the best-fitting one the full ICP, and it replaces the pose when its
+   * {@link ObjectPose.depthFit} is higher by more than 0.02. It repairs poses that PoseNet put
+   * the wrong way round (a watering can's spout on the wrong side) or turned about an axis the
+   * shape is nearly symmetric about (a hole puncher about its long side), which the ICP cannot
+   * undo. Needs object meshes, else `INVALID_ARGUMENT`.
+   */
+  poseTurns?: number;
+  /**
+   * The half-turns alone: the same as `poseTurns: 2` when `poseTurns` is 0 or absent (the
+   * option of earlier versions). Default false.
    */
   poseFlips?: boolean;
   /**

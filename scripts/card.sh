@@ -43,9 +43,9 @@ render() { # name, render arguments
 render TEST --scenes 5 --images-per-scene 20 --seed 1000
 render CLUTTEST --distractors "$hope" --scenes 5 --images-per-scene 20 --seed 1011
 
-everything="--vote mean --icp 30 --hypotheses 8 --flips --segnet-flip --segnet-blobs --segnet-grow"
+everything="--vote mean --icp 30 --hypotheses 8 --turns 4 --segnet-flip --segnet-blobs --segnet-grow"
 everything100="${everything/--icp 30/--icp 100}"
-demo="--vote mean --icp 30 --hypotheses 8 --flips --segnet-blobs --segnet-grow"
+demo="--vote mean --icp 30 --hypotheses 8 --turns 4 --segnet-blobs --segnet-grow"
 # row | split | masks | options (the card's rows, in its order)
 rows=(
   "test-gt|TEST|gt|"
@@ -61,7 +61,8 @@ rows=(
   "test-gt-vote|TEST|gt|--vote mean"
   "test-gt-vote-icp-hyp|TEST|gt|--vote mean --icp 30 --hypotheses 8"
   "test-gt-vote-icp-hyp-flips|TEST|gt|--vote mean --icp 30 --hypotheses 8 --flips"
-  "test-gt-vote-icp100-hyp-flips|TEST|gt|--vote mean --icp 100 --hypotheses 8 --flips"
+  "test-gt-vote-icp-hyp-turns|TEST|gt|--vote mean --icp 30 --hypotheses 8 --turns 4"
+  "test-gt-vote-icp100-hyp-turns|TEST|gt|--vote mean --icp 100 --hypotheses 8 --turns 4"
   "test-seg-vote|TEST|pipeline|--vote mean"
   "test-seg-vote-grow|TEST|pipeline|--vote mean --segnet-grow"
   "test-seg-all|TEST|pipeline|$everything"
@@ -70,13 +71,15 @@ rows=(
   "test-seg-demo-filter|TEST|pipeline|$demo --min-pixels 500 --min-depth-fit -0.2"
   "clut-gt-vote-icp-hyp|CLUTTEST|gt|--vote mean --icp 30 --hypotheses 8"
   "clut-gt-vote-icp-hyp-flips|CLUTTEST|gt|--vote mean --icp 30 --hypotheses 8 --flips"
-  "clut-gt-vote-icp100-hyp-flips|CLUTTEST|gt|--vote mean --icp 100 --hypotheses 8 --flips"
+  "clut-gt-vote-icp-hyp-turns|CLUTTEST|gt|--vote mean --icp 30 --hypotheses 8 --turns 4"
+  "clut-gt-vote-icp100-hyp-turns|CLUTTEST|gt|--vote mean --icp 100 --hypotheses 8 --turns 4"
   "clut-seg-vote-grow|CLUTTEST|pipeline|--vote mean --segnet-grow"
   "clut-seg-all|CLUTTEST|pipeline|$everything"
   "clut-seg-all-icp100|CLUTTEST|pipeline|$everything100"
   "lmo-gt-vote-icp-hyp|LMO|gt|--vote mean --icp 30 --hypotheses 8"
   "lmo-gt-vote-icp-hyp-flips|LMO|gt|--vote mean --icp 30 --hypotheses 8 --flips"
-  "lmo-gt-vote-icp100-hyp-flips|LMO|gt|--vote mean --icp 100 --hypotheses 8 --flips"
+  "lmo-gt-vote-icp-hyp-turns|LMO|gt|--vote mean --icp 30 --hypotheses 8 --turns 4"
+  "lmo-gt-vote-icp100-hyp-turns|LMO|gt|--vote mean --icp 100 --hypotheses 8 --turns 4"
   "lmo-seg-vote-grow|LMO|pipeline|--vote mean --segnet-grow"
   "lmo-seg-all|LMO|pipeline|$everything"
   "lmo-seg-all-icp100|LMO|pipeline|$everything100"

@@ -987,10 +987,14 @@ struct PoseArgs {
     /// is polished by the ICP first when `--icp` > 0). Not part of MaskedFusion.
     #[arg(long, default_value_t = 1)]
     hypotheses: usize,
-    /// The chosen pose is also tried turned half a turn about each principal axis of the object
-    /// (polished by the ICP when `--icp` > 0); a turn that fits the depth clearly better wins.
-    /// Not part of MaskedFusion.
-    #[arg(long)]
+    /// Turns tried per principal axis of the object (0 = off, the paper's pipeline; 2 = the
+    /// half-turns, 4 = quarter turns too, up to 12): the chosen pose is also tried turned by each
+    /// step about each axis (a short ICP each when `--icp` > 0, the full ICP for the best); a
+    /// turn that fits the depth clearly better wins. Not part of MaskedFusion.
+    #[arg(long, default_value_t = 0)]
+    turns: usize,
+    /// The half-turns alone: `--turns 2`.
+    #[arg(long, conflicts_with = "turns")]
     flips: bool,
     /// SegNet masks: SegNet also sees the frame mirrored and averages its logits over both
     /// (test-time augmentation, twice the segmentation work).
@@ -1022,6 +1026,7 @@ impl PoseArgs {
             icp_iterations: self.icp,
             pose_vote: self.vote,
             pose_hypotheses: self.hypotheses,
+            pose_turns: self.turns,
             pose_flips: self.flips,
             segnet_flip: self.segnet_flip,
             segnet_blobs: self.segnet_blobs,

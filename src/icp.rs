@@ -244,13 +244,16 @@ pub fn inlier_fraction(tree: &KdTree, cloud: &[V3], pose: &Pose, threshold: f64)
     inliers as f64 / cloud.len() as f64
 }
 
-/// The half-turns of a model about its three principal axes through its centroid (model frame):
-/// each maps the model onto itself where the shape is symmetric about that axis, and onto its
-/// mirror-image placement elsewhere, so `pose.compose(&turn)` is the pose a local fit cannot
-/// reach from `pose` when PoseNet put the object the wrong way round (a can's spout on the wrong
-/// side). `None` for fewer than 3 points or non-finite ones.
-pub fn principal_half_turns(points: &[V3]) -> Option<[Pose; 3]> {
-    if points.len() < 3 || points.iter().flatten().any(|v| !v.is_finite()) {
+/// The turns of a model by `k / steps` of a full turn (`k = 1 .. steps`) about each of its three
+/// principal axes through its centroid (model frame), axis by axis: `3 (steps − 1)` poses. With
+/// `steps = 2` these are the half-turns, which map the model onto itself where the shape is
+/// symmetric about that axis and onto its mirror-image placement elsewhere; `pose.compose(&turn)`
+/// is a pose a local fit cannot reach from `pose` when PoseNet put the object the wrong way
+/// round (a can's spout on the wrong side) or turned about an axis of near-symmetry (a
+/// holepuncher about its long side). `None` for fewer than 3 points, non-finite ones or
+/// `steps < 2`.
+pub fn principal_turns(points: &[V3], steps: usize) -> Option<Vec<Pose>> {
+    if points.len() < 3 || steps < 2 || points.iter().flatten().any(|v| !v.is_finite()) {
         return None;
     }
     let n = points.len() as f64;
@@ -265,13 +268,21 @@ pub fn principal_half_turns(points: &[V3]) -> Option<[Pose; 3]> {
         }
     }
     let (_, axes) = crate::pose::symmetric_eigen(cov)?;
-    Some(std::array::from_fn(|k| {
+    let eye = |i: usize, j: usize| f64::from(u8::from(i == j));
+    let mut turns = Vec::with_capacity(3 * (steps - 1));
+    for k in 0..3 {
         let u = [axes[0][k], axes[1][k], axes[2][k]];
-        // R = 2uuᵀ − I turns half a turn about u; t = c − R·c keeps the centroid in place.
-        let r: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| 2.0 * u[i] * u[j] - f64::from(u8::from(i == j))));
-        let t = std::array::from_fn(|i| c[i] - (0..3).map(|j| r[i][j] * c[j]).sum::<f64>());
-        Pose { rotation: r, translation: t }
-    }))
+        // Rodrigues: R = cos·I + sin·[u]× + (1 − cos)·uuᵀ; t = c − R·c keeps the centroid in place.
+        let cross = [[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]];
+        for step in 1..steps {
+            let angle = std::f64::consts::TAU * step as f64 / steps as f64;
+            let (sin, cos) = angle.sin_cos();
+            let r: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| cos * eye(i, j) + sin * cross[i][j] + (1.0 - cos) * u[i] * u[j]));
+            let t = std::array::from_fn(|i| c[i] - (0..3).map(|j| r[i][j] * c[j]).sum::<f64>());
+            turns.push(Pose { rotation: r, translation: t });
+        }
+    }
+    Some(turns)
 }
 
 /// Refines `init` (model → camera) so that the model points `tree` fit the observed points
@@ -507,7 +518,8 @@ mod tests {
         }
         let points: Vec<V3> = local.iter().map(|&p| placed.transform_point(p)).collect();
         let tree = KdTree::new(&points);
-        let turns = principal_half_turns(&points).expect("a box has principal axes");
+        let turns = principal_turns(&points, 2).expect("a box has principal axes");
+        assert_eq!(turns.len(), 3);
         let centre = placed.translation;
         let mut found = [false; 3];
         for turn in &turns {
@@ -528,8 +540,58 @@ mod tests {
             }
         }
         assert_eq!(found, [true; 3]);
-        assert!(principal_half_turns(&points[..2]).is_none());
-        assert!(principal_half_turns(&[[0.0, 0.0, f64::NAN], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]).is_none());
+        assert!(principal_turns(&points[..2], 2).is_none());
+        assert!(principal_turns(&points, 1).is_none());
+        assert!(principal_turns(&[[0.0, 0.0, f64::NAN], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], 2).is_none());
+    }
+
+    #[test]
+    fn quarter_turns_map_a_square_prism_onto_itself_about_its_long_axis_only() {
+        // The surface of a 4 × 4 × 12 cm square prism (4-fold symmetric about its long axis, the
+        // one principal axis its covariance fixes), placed off the origin. Its turns in quarter
+        // steps: 3 per axis, by 90°, 180° and 270°, each fixing the centroid; the three about the
+        // long axis map it onto itself, no quarter turn about another axis does.
+        let placed = pose([0.3, -1.0, 0.4], 1.1, [0.02, 0.01, 0.3]);
+        let half = [0.02, 0.02, 0.06];
+        let mut local = Vec::new();
+        let steps = 24;
+        for axis in 0..3 {
+            let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
+            for sign in [1.0, -1.0] {
+                for i in 0..=steps {
+                    for j in 0..=steps {
+                        let mut p = [0.0; 3];
+                        p[axis] = sign * half[axis];
+                        p[u] = (2.0 * i as f64 / steps as f64 - 1.0) * half[u];
+                        p[v] = (2.0 * j as f64 / steps as f64 - 1.0) * half[v];
+                        local.push(p);
+                    }
+                }
+            }
+        }
+        let points: Vec<V3> = local.iter().map(|&p| placed.transform_point(p)).collect();
+        let tree = KdTree::new(&points);
+        let turns = principal_turns(&points, 4).expect("a prism has principal axes");
+        assert_eq!(turns.len(), 9);
+        let long = placed.mat3() * DVec3::Z;
+        let centre = placed.translation;
+        let mut about_long = 0;
+        for (i, turn) in turns.iter().enumerate() {
+            let moved = turn.transform_point(centre);
+            assert!(moved.iter().zip(centre).all(|(a, b)| (a - b).abs() < 1e-9), "centroid moved: {moved:?}");
+            // Steps 1, 2, 3 of each axis: 90°, 180°, 270° (an angle of 90° the other way).
+            let expected = [90.0f64, 180.0, 90.0][i % 3].to_radians();
+            assert!((turn.rotation_angle_to(&Pose::IDENTITY) - expected).abs() < 1e-6, "turn {i}");
+            // Farthest distance (metres) of a turned point from the prism's surface sample.
+            let worst = points.iter().map(|&p| tree.nearest(turn.transform_point(p)).expect("tree").1.sqrt()).fold(0.0, f64::max);
+            if (turn.mat3() * long - long).length() < 1e-6 {
+                about_long += 1;
+                assert!(worst < 1e-9, "turn {i} about the long axis does not map the prism onto itself: {worst} m");
+            } else if i % 3 != 1 {
+                assert!(worst > 0.01, "quarter turn {i} about a short axis maps the prism onto itself: {worst} m");
+            }
+        }
+        assert_eq!(about_long, 3);
     }
 
     #[test]

@@ -82,12 +82,18 @@ pub struct EstimateOptions {
     /// model points it puts in front of the frame's depth: [`ObjectPose::depth_fit`]) wins.
     /// Needs the bundle's object meshes. Not part of MaskedFusion.
     pub pose_hypotheses: usize,
-    /// The chosen pose is also tried turned half a turn about each of the object's three
-    /// principal axes (through its centroid; [`crate::icp::principal_half_turns`]), each polished
-    /// by the ICP when `icp_iterations > 0`; a turn replaces the pose when it fits the depth
-    /// clearly better ([`ObjectPose::depth_fit`] higher by more than 0.02). Repairs poses
-    /// PoseNet put the wrong way round, which no local fit undoes. Needs the bundle's object
-    /// meshes. Not part of MaskedFusion.
+    /// Turns tried per principal axis (0 = off, the paper's pipeline; 2..=12): the chosen pose
+    /// is also tried turned by `k / pose_turns` of a full turn (`k = 1 .. pose_turns`) about each
+    /// of the object's three principal axes through its centroid
+    /// ([`crate::icp::principal_turns`]; 2 = the half-turns, 4 = quarter turns as well). Each
+    /// turn gets a short ICP ([`TURN_COARSE_ITERATIONS`], when `icp_iterations > 0`), the one
+    /// that then fits the depth best gets the full ICP, and it replaces the pose when it fits
+    /// clearly better ([`ObjectPose::depth_fit`] higher by more than 0.02). Repairs poses PoseNet
+    /// put the wrong way round or turned about an axis of near-symmetry, which no local fit
+    /// undoes. Needs the bundle's object meshes. Not part of MaskedFusion.
+    pub pose_turns: usize,
+    /// The half-turns alone: the same as `pose_turns: 2` where `pose_turns` is 0 (kept for
+    /// callers of earlier versions).
     pub pose_flips: bool,
     /// SegNet also sees the frame mirrored left to right and its logits are averaged over both
     /// passes (test-time augmentation; twice the segmentation time). For the SegNet stage only:
@@ -119,6 +125,7 @@ impl Default for EstimateOptions {
             icp_iterations: 0,
             pose_vote: PoseVote::MostConfident,
             pose_hypotheses: 1,
+            pose_turns: 0,
             pose_flips: false,
             segnet_flip: false,
             segnet_blobs: false,
@@ -143,6 +150,9 @@ impl EstimateOptions {
         if !(1..=MAX_POSE_HYPOTHESES).contains(&self.pose_hypotheses) {
             return Err(Error::InvalidArgument(format!("poseHypotheses must be 1..={MAX_POSE_HYPOTHESES}, got {}", self.pose_hypotheses)));
         }
+        if self.pose_turns == 1 || self.pose_turns > MAX_POSE_TURNS {
+            return Err(Error::InvalidArgument(format!("poseTurns must be 0 (off) or 2..={MAX_POSE_TURNS}, got {}", self.pose_turns)));
+        }
         if let Some(f) = self.min_depth_fit {
             if !(-1.0..=1.0).contains(&f) {
                 return Err(Error::InvalidArgument(format!("minDepthFit must be a number in -1..=1, got {f}")));
@@ -150,11 +160,27 @@ impl EstimateOptions {
         }
         Ok(())
     }
+
+    /// The turns per principal axis these options try ([`Self::pose_turns`], or 2 for
+    /// [`Self::pose_flips`]); 0 = none.
+    pub fn turn_steps(&self) -> usize {
+        match (self.pose_turns, self.pose_flips) {
+            (0, true) => 2,
+            (n, _) => n,
+        }
+    }
 }
 
-/// How much better (in [`ObjectPose::depth_fit`]) a half-turn must fit than the pose it turns
-/// ([`EstimateOptions::pose_flips`]).
-const FLIP_MARGIN: f64 = 0.02;
+/// How much better (in [`ObjectPose::depth_fit`]) a turn must fit than the pose it turns
+/// ([`EstimateOptions::pose_turns`]).
+const TURN_MARGIN: f64 = 0.02;
+
+/// Upper bound of [`EstimateOptions::pose_turns`] (30° steps).
+pub const MAX_POSE_TURNS: usize = 12;
+
+/// ICP iterations each turn gets before the best is chosen ([`EstimateOptions::pose_turns`]);
+/// the one chosen then gets `icp_iterations` more.
+pub const TURN_COARSE_ITERATIONS: usize = 10;
 
 /// Upper bound of [`EstimateOptions::pose_hypotheses`] (the voted pose and every point hypothesis).
 pub const MAX_POSE_HYPOTHESES: usize = crate::nn::estimate::MAX_HYPOTHESES + 1;
@@ -440,11 +466,12 @@ impl Estimator {
         let q = est.pose();
         let mut pose = Pose { rotation: quaternion_matrix(q.q), translation: q.t };
         let t2 = now_ms();
-        let needs_model = options.icp_iterations > 0 || options.pose_hypotheses > 1 || options.pose_flips;
+        let turn_steps = options.turn_steps();
+        let needs_model = options.icp_iterations > 0 || options.pose_hypotheses > 1 || turn_steps > 0;
         let tree = self.icp_models.get(class_index).and_then(Option::as_ref);
         if needs_model && tree.is_none() {
             return Err(Error::InvalidArgument(format!(
-                "icpIterations, poseHypotheses and poseFlips need the model points of {}: the bundle has no mesh of it",
+                "icpIterations, poseHypotheses and poseTurns (poseFlips) need the model points of {}: the bundle has no mesh of it",
                 class.name
             )));
         }
@@ -478,8 +505,11 @@ impl Estimator {
                     }
                     fit = Some(best);
                 }
-                if options.pose_flips {
-                    let (turned, best) = best_half_turn(tree, pose, fit.unwrap_or_else(|| score(&pose)), polish, score);
+                if turn_steps > 0 {
+                    let coarse_options = IcpOptions::for_diameter(options.icp_iterations.min(TURN_COARSE_ITERATIONS), class.diameter);
+                    let coarse = |p: Pose| if options.icp_iterations > 0 { icp::refine(tree, &observed, p, &coarse_options).pose } else { p };
+                    let current = fit.unwrap_or_else(|| score(&pose));
+                    let (turned, best) = best_turn(tree, pose, current, turn_steps, coarse, polish, score);
                     pose = turned;
                     fit = Some(best);
                 }
@@ -976,22 +1006,34 @@ fn fit_at(tree: &KdTree, observed: &[[f64; 3]], depth: &DepthView<'_>, pose: &Po
     explained - violated
 }
 
-/// [`EstimateOptions::pose_flips`]: of `pose` (whose [`depth_fit`] is `fit`) and its half-turns
-/// about the model's principal axes, each `polish`ed, the one that `score`s best, a turn only
-/// when it beats the pose by [`FLIP_MARGIN`]; with its score.
-fn best_half_turn(tree: &KdTree, pose: Pose, fit: f64, polish: impl Fn(Pose) -> Pose, score: impl Fn(&Pose) -> f64) -> (Pose, f64) {
-    let Some(turns) = icp::principal_half_turns(tree.points()) else { return (pose, fit) };
-    let (mut best, mut best_fit) = (pose, fit);
+/// [`EstimateOptions::pose_turns`]: `pose` (whose [`depth_fit`] is `fit`) or, when it fits
+/// clearly better (by [`TURN_MARGIN`]), the best of its `steps`-step turns about the model's
+/// principal axes: every turn `coarse`ly fitted and `score`d, the best-scoring one `polish`ed and
+/// scored again; with its score.
+fn best_turn(
+    tree: &KdTree,
+    pose: Pose,
+    fit: f64,
+    steps: usize,
+    coarse: impl Fn(Pose) -> Pose,
+    polish: impl Fn(Pose) -> Pose,
+    score: impl Fn(&Pose) -> f64,
+) -> (Pose, f64) {
+    let Some(turns) = icp::principal_turns(tree.points(), steps) else { return (pose, fit) };
+    let mut best: Option<(f64, Pose)> = None;
     for turn in &turns {
-        let candidate = polish(pose.compose(turn));
+        let candidate = coarse(pose.compose(turn));
         let s = score(&candidate);
-        // By a margin: a nearly symmetric shape fits its half-turn almost as well, and a hair's
-        // difference in the depth is no reason to turn it.
-        if s > best_fit.max(fit + FLIP_MARGIN) {
-            (best, best_fit) = (candidate, s);
+        if best.as_ref().is_none_or(|(b, _)| s > *b) {
+            best = Some((s, candidate));
         }
     }
-    (best, best_fit)
+    let Some((_, candidate)) = best else { return (pose, fit) };
+    let candidate = polish(candidate);
+    let s = score(&candidate);
+    // By a margin: a nearly symmetric shape fits its turns almost as well, and a hair's
+    // difference in the depth is no reason to turn it.
+    if s > fit + TURN_MARGIN { (candidate, s) } else { (pose, fit) }
 }
 
 /// A k-d tree over at most [`ICP_MODEL_POINTS`] of the mesh's vertices (an even subsample),
@@ -1121,8 +1163,9 @@ mod tests {
         assert!(ahead < -0.2, "{ahead}");
     }
 
-    /// `poseFlips`: a pose turned half a turn about one of the model's principal axes is turned
-    /// back (and polished by the ICP), and the true pose is kept as it is.
+    /// `poseTurns`: a pose turned half a turn about one of the model's principal axes is turned
+    /// back (and polished by the ICP) by the half-turns and by the quarter turns, and the true
+    /// pose is kept as it is.
     #[test]
     fn half_turns_undo_a_pose_the_wrong_way_round() {
         let model = lopsided_box();
@@ -1136,16 +1179,20 @@ mod tests {
         let score = |p: &Pose| depth_fit(&tree, &observed, &view, p, diameter);
         let icp_options = IcpOptions::for_diameter(30, diameter);
         let polish = |p: Pose| icp::refine(&tree, &observed, p, &icp_options).pose;
-        let (kept, kept_fit) = best_half_turn(&tree, truth, score(&truth), polish, score);
-        assert_eq!((kept, kept_fit), (truth, score(&truth)));
-        let turns = icp::principal_half_turns(tree.points()).unwrap();
-        for (i, turn) in turns.iter().enumerate() {
+        let coarse_options = IcpOptions::for_diameter(TURN_COARSE_ITERATIONS, diameter);
+        let coarse = |p: Pose| icp::refine(&tree, &observed, p, &coarse_options).pose;
+        for steps in [2, 4] {
+            let (kept, kept_fit) = best_turn(&tree, truth, score(&truth), steps, coarse, polish, score);
+            assert_eq!((kept, kept_fit), (truth, score(&truth)));
+        }
+        let turns = icp::principal_turns(tree.points(), 2).unwrap();
+        for (i, (turn, steps)) in turns.iter().flat_map(|t| [(t, 2), (t, 4)]).enumerate() {
             // A few millimetres and degrees off as well, as PoseNet's poses are.
             let turned = truth.compose(turn).compose(&Pose { rotation: rotation(1, 4.0), translation: [0.0; 3] });
             let t = turned.translation;
             let wrong = Pose { translation: [t[0] + 0.003, t[1] - 0.002, t[2] + 0.004], ..turned };
             assert!(wrong.rotation_angle_to(&truth).to_degrees() > 150.0);
-            let (back, fit) = best_half_turn(&tree, wrong, score(&wrong), polish, score);
+            let (back, fit) = best_turn(&tree, wrong, score(&wrong), steps, coarse, polish, score);
             assert!(back.rotation_angle_to(&truth).to_degrees() < 1.0, "turn {i}: {:.1}° off", back.rotation_angle_to(&truth).to_degrees());
             // Within 3 mm: along the box's long side only its ends and the cube hold the ICP.
             assert!(back.translation.iter().zip(truth.translation).all(|(a, b)| (a - b).abs() < 3e-3), "turn {i}: {:?}", back.translation);

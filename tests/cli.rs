@@ -210,7 +210,7 @@ fn sample_is_the_main_job() {
         // `--segnet`: the model's own SegNet instead of the annotated masks, which is what the
         // `--segnet-*` options act on. With the options the demo page turns on (and its
         // depth-fit filter), every verified sample is still posed right from its RGB-D alone.
-        let segnet = run(&["--segnet", "--vote", "mean", "--icp", "30", "--hypotheses", "8", "--flips", "--segnet-blobs", "--segnet-grow", "--min-depth-fit", "-0.2"]);
+        let segnet = run(&["--segnet", "--vote", "mean", "--icp", "30", "--hypotheses", "8", "--turns", "4", "--segnet-blobs", "--segnet-grow", "--min-depth-fit", "-0.2"]);
         for s in segnet["samples"].as_array().unwrap() {
             assert_eq!(s["masks"], "SegNet", "{}", s["sample"]);
             if verified.contains(&&s["sample"]) {

@@ -228,10 +228,24 @@ fn pose_vote_options_parse_as_the_sdk_spells_them() {
     assert_eq!(default["poseVote"], "most-confident");
     assert_eq!(default["poseHypotheses"], 1);
     assert_eq!(default["poseFlips"], false);
+    assert_eq!(default["poseTurns"], 0);
     let mean: EstimateOptions = serde_json::from_str(r#"{"poseVote": "mean", "icpIterations": 30, "poseHypotheses": 8, "poseFlips": true}"#).unwrap();
     assert_eq!((mean.pose_vote, mean.icp_iterations, mean.pose_hypotheses, mean.pose_flips), (PoseVote::Mean, 30, 8, true));
-    for bad in [r#"{"poseVote": "median"}"#, r#"{"poseVote": "Mean"}"#, r#"{"poseVote": 1}"#, r#"{"poseFlips": 1}"#] {
+    // `poseFlips` (earlier versions) is the half-turns; `poseTurns` overrides it.
+    assert_eq!(mean.turn_steps(), 2);
+    let quarter: EstimateOptions = serde_json::from_str(r#"{"poseTurns": 4, "poseFlips": true}"#).unwrap();
+    assert_eq!(quarter.turn_steps(), 4);
+    assert_eq!(EstimateOptions::default().turn_steps(), 0);
+    for bad in [r#"{"poseVote": "median"}"#, r#"{"poseVote": "Mean"}"#, r#"{"poseVote": 1}"#, r#"{"poseFlips": 1}"#, r#"{"poseTurns": -1}"#, r#"{"poseTurns": true}"#] {
         assert!(serde_json::from_str::<EstimateOptions>(bad).is_err(), "{bad}");
+    }
+    // In range for serde, refused before any work.
+    for turns in [1, 13, 1000] {
+        let err = EstimateOptions { pose_turns: turns, ..Default::default() }.validate().unwrap_err();
+        assert!(matches!(err, maskedfusion::Error::InvalidArgument(_)) && err.to_string().contains("poseTurns"), "{err}");
+    }
+    for turns in [0, 2, 4, 12] {
+        EstimateOptions { pose_turns: turns, ..Default::default() }.validate().unwrap();
     }
 }
 
@@ -257,6 +271,9 @@ fn icp_needs_model_points_and_brings_the_default_models_poses_closer() {
     let flips = EstimateOptions { refine_iterations: 0, pose_flips: true, ..Default::default() };
     let err = lite.estimate_poses_blocking(&frame, &ProvidedMasks(masks.clone()), &flips).unwrap_err();
     assert!(matches!(err, maskedfusion::Error::InvalidArgument(_)) && err.to_string().contains("poseFlips") && err.to_string().contains("mesh"), "{err}");
+    let turns = EstimateOptions { refine_iterations: 0, pose_turns: 4, ..Default::default() };
+    let err = lite.estimate_poses_blocking(&frame, &ProvidedMasks(masks.clone()), &turns).unwrap_err();
+    assert!(matches!(err, maskedfusion::Error::InvalidArgument(_)) && err.to_string().contains("poseTurns") && err.to_string().contains("mesh"), "{err}");
     // So do SegNet's depth blobs, which pose each candidate class with ICP.
     let blobs = EstimateOptions { refine_iterations: 0, segnet_blobs: true, ..Default::default() };
     let err = lite.estimate_poses_blocking(&frame, &lite.segmenter_for(&blobs).unwrap(), &blobs).unwrap_err();

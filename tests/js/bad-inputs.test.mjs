@@ -205,6 +205,7 @@ async function suite() {
   for (const v of ['median', 'Mean', '', 1, null, ['mean']]) add('options', `poseVote = ${str(v)}`, code('INVALID_ARGUMENT'), () => withOptions({ poseVote: v }));
   for (const v of [0, 18, -1, 2.5, '4', NaN]) add('options', `poseHypotheses = ${str(v)}`, code('INVALID_ARGUMENT'), () => withOptions({ poseHypotheses: v }));
   for (const v of [1, 'true', null]) add('options', `poseFlips = ${str(v)}`, code('INVALID_ARGUMENT'), () => withOptions({ poseFlips: v }));
+  for (const v of [1, 13, -2, 2.5, '4', true, null]) add('options', `poseTurns = ${str(v)}`, code('INVALID_ARGUMENT'), () => withOptions({ poseTurns: v }));
   for (const v of [1, 'true', null]) add('options', `segnetFlip = ${str(v)}`, code('INVALID_ARGUMENT'), () => withOptions({ segnetFlip: v }));
   for (const v of [1, 'true', null]) add('options', `segnetBlobs = ${str(v)}`, code('INVALID_ARGUMENT'), () => withOptions({ segnetBlobs: v }));
   for (const v of [0, 'false', null, {}]) add('options', `segnetGrow = ${str(v)}`, code('INVALID_ARGUMENT'), () => withOptions({ segnetGrow: v }));

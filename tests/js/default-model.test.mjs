@@ -97,9 +97,9 @@ if (HAS_DEFAULT) {
     checkAgainstGroundTruth(t, `${SAMPLES[0].dir} (cpu, ICP)`, icp.objects, sample, bundle);
   });
 
-  test(`default model with poseHypotheses 8, poseFlips and icpIterations 30 on ${SAMPLES[0].dir}: every object still passes`, async (t) => {
+  test(`default model with poseHypotheses 8, poseTurns 4 and icpIterations 30 on ${SAMPLES[0].dir}: every object still passes`, async (t) => {
     const sample = loadSample(SAMPLES[0].dir);
-    const r = await estimate(sample.frame, { backend: 'cpu' }, { icpIterations: 30, poseHypotheses: 8, poseFlips: true, poseVote: 'mean' });
+    const r = await estimate(sample.frame, { backend: 'cpu' }, { icpIterations: 30, poseHypotheses: 8, poseTurns: 4, poseVote: 'mean' });
     assert.ok(r.objects.every((o) => o.timings.icpMs > 0), 'icpMs');
     checkAgainstGroundTruth(t, `${SAMPLES[0].dir} (cpu, ICP, 8 hypotheses, half-turns)`, r.objects, sample, bundle);
   });

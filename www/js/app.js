@@ -617,11 +617,11 @@ async function runEstimate() {
   const poseVote = $('vote').value === 'most-confident' ? 'most-confident' : 'mean';
   // Hypotheses are scored against the display meshes too.
   const poseHypotheses = state.bundle?.meshes.size ? Math.max(1, Math.min(17, Math.round(Number($('hypotheses').value) || 1))) : 1;
-  // And the half-turns.
-  const poseFlips = Boolean(state.bundle?.meshes.size) && $('pose-flips').checked;
+  // And the turns.
+  const poseTurns = state.bundle?.meshes.size ? Number($('pose-turns').value) || 0 : 0;
   // So are the depth blobs' candidate classes.
   const segnetBlobs = Boolean(state.bundle?.meshes.size) && $('segnet-blobs').checked;
-  const options = { refineIterations: refine, icpIterations: icp, poseVote, poseHypotheses, poseFlips, segnetFlip: $('segnet-flip').checked, segnetBlobs, segnetGrow: $('segnet-grow').checked };
+  const options = { refineIterations: refine, icpIterations: icp, poseVote, poseHypotheses, poseTurns, segnetFlip: $('segnet-flip').checked, segnetBlobs, segnetGrow: $('segnet-grow').checked };
   if (labels) {
     options.masks = { labels: labels.data, width: labels.width, height: labels.height };
   } else if (state.bundle?.meshes.size && $('hide-doubtful').checked) {
