@@ -1164,8 +1164,8 @@ mod tests {
     }
 
     /// `poseTurns`: a pose turned half a turn about one of the model's principal axes is turned
-    /// back (and polished by the ICP) by the half-turns and by the quarter turns, and the true
-    /// pose is kept as it is.
+    /// back (and polished by the ICP) by the half-turns and by the quarter turns, one turned a
+    /// quarter turn by the quarter turns only, and the true pose is kept as it is.
     #[test]
     fn half_turns_undo_a_pose_the_wrong_way_round() {
         let model = lopsided_box();
@@ -1197,6 +1197,17 @@ mod tests {
             // Within 3 mm: along the box's long side only its ends and the cube hold the ICP.
             assert!(back.translation.iter().zip(truth.translation).all(|(a, b)| (a - b).abs() < 3e-3), "turn {i}: {:?}", back.translation);
             assert!(fit > 0.95, "turn {i}: fit {fit}");
+        }
+        // A pose a quarter turn off about a principal axis: the quarter turns bring it back, the
+        // half-turns cannot (each leaves it a quarter turn off about some axis).
+        let quarters = icp::principal_turns(tree.points(), 4).unwrap();
+        for (i, turn) in quarters.iter().enumerate().filter(|(i, _)| i % 3 != 1) {
+            let wrong = truth.compose(turn).compose(&Pose { rotation: rotation(1, 4.0), translation: [0.0; 3] });
+            assert!((wrong.rotation_angle_to(&truth).to_degrees() - 90.0).abs() < 5.0);
+            let (back, _) = best_turn(&tree, wrong, score(&wrong), 4, coarse, polish, score);
+            assert!(back.rotation_angle_to(&truth).to_degrees() < 1.0, "quarter turn {i}: {:.1}° off", back.rotation_angle_to(&truth).to_degrees());
+            let (halves, _) = best_turn(&tree, wrong, score(&wrong), 2, coarse, polish, score);
+            assert!(halves.rotation_angle_to(&truth).to_degrees() > 30.0, "quarter turn {i} undone by a half-turn");
         }
     }
 
