@@ -116,9 +116,14 @@ enum Command {
     WidenSegnet {
         #[arg(long)]
         bundle: PathBuf,
-        /// Five comma-separated stage widths, each at least the current one.
+        /// Five comma-separated stage widths, each at least the current one. Default: the
+        /// current ones.
         #[arg(long, value_delimiter = ',')]
         stages: Vec<usize>,
+        /// SegNet input channels: 6 turns an RGB SegNet into an RGB + surface normals one (the
+        /// normals' weights start at zero, so it computes the same labels until trained).
+        #[arg(long)]
+        in_channels: Option<usize>,
         /// A new SegNet input downscale factor (1 to 16, `bundle::MAX_SEGMENTATION_DOWNSCALE`; the frame's sides divided by it): to train
         /// the same weights further at another resolution. Default: the bundle's.
         #[arg(long)]
@@ -602,11 +607,12 @@ fn run() -> Result<()> {
             let b = crate::bundle::Bundle::from_bytes(&bytes)?;
             json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "sections": b.header.sections.iter().map(|s| json!({"name": s.name, "bytes": s.length})).collect::<Vec<_>>() })
         }
-        Command::WidenSegnet { bundle, stages, downscale, out } => {
-            let bytes = widen_segnet(&bundle, &stages, downscale)?;
+        Command::WidenSegnet { bundle, stages, in_channels, downscale, out } => {
+            let bytes = widen_segnet(&bundle, &stages, in_channels, downscale)?;
             std::fs::write(&out, &bytes).map_err(|e| Error::Io(format!("{}: {e}", out.display())))?;
             let b = crate::bundle::Bundle::from_bytes(&bytes)?;
-            json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "segnet_stages": b.header.config.segnet.stages })
+            let segnet = &b.header.config.segnet;
+            json!({ "bundle": out.display().to_string(), "bytes": bytes.len(), "segnet_stages": segnet.stages, "segnet_in_channels": segnet.in_channels })
         }
         Command::CalibrateSegnet { bundle, data, offsets, frames, max_offset, objective, out } => {
             let base = read(&bundle)?;
@@ -732,12 +738,9 @@ pub fn compose_bundle(base: &Path, segnet: Option<&Path>, refiner: Option<&Path>
         if b.header.classes != base.header.classes {
             return Err(Error::InvalidArgument(format!("{}: its classes differ from the base bundle's", p.display())));
         }
-        // A SegNet brings its own config (it may be wider); a refiner must fit the PoseNet.
-        let same = match what {
-            SEGNET => b.header.config.segnet.in_channels == base.header.config.segnet.in_channels,
-            _ => b.header.config.refiner == base.header.config.refiner,
-        };
-        if !same {
+        // A SegNet brings its own config (it may be wider, or take normals too); a refiner must
+        // fit the PoseNet.
+        if what == REFINER && b.header.config.refiner != base.header.config.refiner {
             return Err(Error::InvalidArgument(format!("{}: its {what} config differs from the base bundle's", p.display())));
         }
         Ok(b)
@@ -770,22 +773,25 @@ pub fn compose_bundle(base: &Path, segnet: Option<&Path>, refiner: Option<&Path>
 }
 
 /// See [`Command::WidenSegnet`].
-pub fn widen_segnet(bundle: &Path, stages: &[usize], downscale: Option<usize>) -> Result<Vec<u8>> {
+pub fn widen_segnet(bundle: &Path, stages: &[usize], in_channels: Option<usize>, downscale: Option<usize>) -> Result<Vec<u8>> {
     use crate::bundle::{Bundle, BundleBuilder, SEGNET};
     use crate::nn::SegNet;
     use burn::prelude::Device;
-    let stages: [usize; 5] = stages
-        .try_into()
-        .map_err(|_| Error::InvalidArgument(format!("--stages takes five widths, got {}", stages.len())))?;
     let base = Bundle::from_bytes(&read(bundle)?)?;
     let h = &base.header;
+    let stages: [usize; 5] = match stages {
+        [] => h.config.segnet.stages,
+        _ => stages.try_into().map_err(|_| Error::InvalidArgument(format!("--stages takes five widths, got {}", stages.len())))?,
+    };
+    let in_channels = in_channels.unwrap_or(h.config.segnet.in_channels);
+    let mut config = h.config.clone();
+    config.segnet.stages = stages;
+    config.segnet.in_channels = in_channels;
+    config.validate()?;
     let bytes = base.section(SEGNET).ok_or_else(|| Error::InvalidWeights("bundle has no SegNet".into()))?;
     let device = Device::flex();
     let segnet = crate::weights::load_bytes(SegNet::new(&h.config.segnet, &device)?, bytes)?;
-    let wide = segnet.widened(stages, &device)?;
-    let mut config = h.config.clone();
-    config.segnet.stages = stages;
-    config.validate()?;
+    let wide = segnet.widened(stages, &device)?.with_input_channels(in_channels, &device)?;
     let factor = downscale.unwrap_or(h.segmentation_downscale);
     if !(1..=crate::bundle::MAX_SEGMENTATION_DOWNSCALE).contains(&factor) {
         return Err(Error::InvalidArgument(format!("--downscale must be 1 to {}, got {factor}", crate::bundle::MAX_SEGMENTATION_DOWNSCALE)));
@@ -793,6 +799,11 @@ pub fn widen_segnet(bundle: &Path, stages: &[usize], downscale: Option<usize>) -
     let description = match downscale {
         Some(f) => format!("{} (SegNet widened to {stages:?}, input downscale {f})", h.description),
         None => format!("{} (SegNet widened to {stages:?})", h.description),
+    };
+    let description = if in_channels == h.config.segnet.in_channels {
+        description
+    } else {
+        format!("{description} (SegNet input {in_channels} channels)")
     };
     let mut builder = BundleBuilder::new(config, h.classes.clone(), h.num_points, &description).segmentation_downscale(factor);
     for s in &h.sections {

@@ -612,6 +612,34 @@ pub fn segnet_input(rgb: &[u8], labels: &[u8], w: usize, h: usize, factor: usize
     (out_rgb, out_lab, pw, ph)
 }
 
+/// SegNet's input planes for a frame of `w × h` pixels, `rgb` being [`segnet_input`]'s padded
+/// `pw × ph` colour (jittered or not): the normalised colour planes, then, for a SegNet of
+/// [`preprocess::normals::RGBN_CHANNELS`] inputs, the surface normals of the metric `depth` at
+/// the same cells ([`preprocess::normals::normal_planes`]).
+#[allow(clippy::too_many_arguments)]
+pub fn segnet_planes(rgb: &[u8], depth: &[f32], w: usize, h: usize, k: &crate::Intrinsics, factor: usize, (pw, ph): (usize, usize), channels: usize) -> Result<Vec<f32>> {
+    use preprocess::normals::{RGBN_CHANNELS, RGB_CHANNELS, normal_planes};
+    let mut planes = normalize_rgb(rgb, pw * ph).ok_or_else(|| Error::SizeMismatch(format!("SegNet colour input is not {pw}×{ph}")))?;
+    match channels {
+        RGB_CHANNELS => {}
+        RGBN_CHANNELS => {
+            let normals = normal_planes(depth, w, h, k, factor, pw, ph)
+                .ok_or_else(|| Error::SizeMismatch(format!("depth of {} values for a {w}×{h} frame", depth.len())))?;
+            planes.extend_from_slice(&normals);
+        }
+        c => return Err(Error::InvalidWeights(format!("SegNet takes {c} input channels; only {RGB_CHANNELS} (RGB) and {RGBN_CHANNELS} (RGB + normals) are known"))),
+    }
+    Ok(planes)
+}
+
+/// SegNet input `planes` (`channels` planes of `pw × ph`) mirrored left to right: each row
+/// reversed, and the normals' x negated ([`preprocess::normals::mirror_normal_x`]).
+pub fn mirrored_planes(planes: &[f32], channels: usize, pw: usize, ph: usize) -> Vec<f32> {
+    let mut out: Vec<f32> = planes.chunks_exact(pw.max(1)).flat_map(|row| row.iter().rev().copied()).collect();
+    preprocess::normals::mirror_normal_x(&mut out, channels, pw * ph);
+    out
+}
+
 /// The bundle's SegNet as a segmentation stage: one class map per frame, one mask per class.
 ///
 /// Each class's pixels are cleaned of what cannot be that one object before the pipeline's own
@@ -896,13 +924,15 @@ impl Segmenter for SegNetSegmenter<'_> {
             return Err(Error::SizeMismatch(format!("frame {w}×{h} is too small to segment (≥ {} pixels per side)", f * 32)));
         }
         let (rgb, _, pw, ph) = segnet_input(&frame.rgb().data, &vec![0u8; w * h], w, h, f);
-        let planes = normalize_rgb(&rgb, ph * pw).ok_or_else(|| Error::SizeMismatch("frame buffer".into()))?;
-        let x = image_tensor(planes, 3, ph, pw, &self.estimator.device)?;
+        let channels = self.segnet.in_channels;
+        let planes = segnet_planes(&rgb, &frame.depth().data, w, h, frame.intrinsics(), f, (pw, ph), channels)?;
         let logits = if self.flip {
-            let mirrored = self.segnet.forward(x.clone().flip([3]))?.flip([3]);
+            let mirrored = image_tensor(mirrored_planes(&planes, channels, pw, ph), channels, ph, pw, &self.estimator.device)?;
+            let mirrored = self.segnet.forward(mirrored)?.flip([3]);
+            let x = image_tensor(planes, channels, ph, pw, &self.estimator.device)?;
             (self.segnet.forward(x)? + mirrored) * 0.5
         } else {
-            self.segnet.forward(x)?
+            self.segnet.forward(image_tensor(planes, channels, ph, pw, &self.estimator.device)?)?
         };
         // The blobs weigh every class's probability, not only the winning label.
         let scores = match (&self.blobs, self.raw) {
@@ -1065,6 +1095,33 @@ fn icp_model(mesh: &crate::mesh::Mesh) -> KdTree {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn segnet_planes_add_normals_for_an_rgbd_segnet_and_mirror_them() {
+        let (w, h, f) = (64, 64, 2);
+        let k = crate::Intrinsics::new(300.0, 300.0, 31.5, 31.5).unwrap();
+        // A wall 0.5 m away whose depth grows to the right: its normals lean to +x.
+        let depth: Vec<f32> = (0..w * h).map(|i| 0.5 + 0.001 * (i % w) as f32).collect();
+        let rgb = vec![128u8; w * h * 3];
+        let (small, _, pw, ph) = segnet_input(&rgb, &vec![0; w * h], w, h, f);
+        let plane = pw * ph;
+        assert_eq!(segnet_planes(&small, &depth, w, h, &k, f, (pw, ph), 3).unwrap().len(), 3 * plane);
+        let planes = segnet_planes(&small, &depth, w, h, &k, f, (pw, ph), 6).unwrap();
+        assert_eq!(planes.len(), 6 * plane);
+        assert_eq!(&planes[..3 * plane], &normalize_rgb(&small, plane).unwrap()[..]);
+        let cell = |p: &[f32], r: usize, c: usize| [p[3 * plane + r * pw + c], p[4 * plane + r * pw + c], p[5 * plane + r * pw + c]];
+        let n = cell(&planes, 10, 5);
+        assert!(n[0] > 0.4 && n[1].abs() < 1e-3 && n[2] < -0.8, "{n:?}");
+        // Mirrored: rows reversed, x of the normals negated, colour and y, z kept.
+        let m = mirrored_planes(&planes, 6, pw, ph);
+        let nm = cell(&m, 10, pw - 1 - 5);
+        assert_eq!(nm, [-n[0], n[1], n[2]]);
+        assert_eq!(m[10 * pw + pw - 1 - 5], planes[10 * pw + 5]);
+        // A SegNet of another input width, or depth of the wrong size, is an error, not a panic.
+        assert!(matches!(segnet_planes(&small, &depth, w, h, &k, f, (pw, ph), 4), Err(Error::InvalidWeights(_))));
+        assert!(matches!(segnet_planes(&small, &depth[1..], w, h, &k, f, (pw, ph), 6), Err(Error::SizeMismatch(_))));
+        assert!(matches!(segnet_planes(&small[1..], &depth, w, h, &k, f, (pw, ph), 3), Err(Error::SizeMismatch(_))));
+    }
 
     /// The surface of an 8 × 4 × 2 cm box (2 mm grid) with a 2 cm cube on one corner of its
     /// +z face, so that no rotation maps it onto itself; model frame, metres.

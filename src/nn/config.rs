@@ -234,10 +234,18 @@ impl RefinerConfig {
 }
 
 impl SegNetConfig {
-    /// Checks that every width is positive.
+    /// Checks that every width is positive and that the input is RGB (3 channels) or RGB +
+    /// surface normals (6, [`crate::preprocess::normals`]).
     pub fn validate(&self) -> Result<()> {
         if self.in_channels == 0 || self.num_labels == 0 || self.stages.contains(&0) {
             return Err(Error::InvalidArgument(format!("SegNet config has a zero width: {self:?}")));
+        }
+        use crate::preprocess::normals::{RGBN_CHANNELS, RGB_CHANNELS};
+        if ![RGB_CHANNELS, RGBN_CHANNELS].contains(&self.in_channels) {
+            return Err(Error::InvalidArgument(format!(
+                "SegNet takes {RGB_CHANNELS} (RGB) or {RGBN_CHANNELS} (RGB + normals) input channels, not {}",
+                self.in_channels
+            )));
         }
         Ok(())
     }
@@ -364,5 +372,18 @@ mod tests {
         }
         assert_eq!(NetConfig::reference().posenet.fused_channels(), 1408);
         assert_eq!(NetConfig::reference().posenet.mask_channels(), 32);
+    }
+
+    #[test]
+    fn segnet_input_is_rgb_or_rgb_and_normals() {
+        let mut config = NetConfig::lite();
+        for (channels, ok) in [(3, true), (6, true), (1, false), (4, false), (0, false)] {
+            config.segnet.in_channels = channels;
+            let result = config.validate();
+            assert_eq!(result.is_ok(), ok, "{channels} channels: {result:?}");
+            if let Err(e) = result {
+                assert!(matches!(e, Error::InvalidArgument(_)));
+            }
+        }
     }
 }

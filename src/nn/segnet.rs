@@ -156,12 +156,26 @@ impl SegNet {
     /// widened network computes exactly the old logits and training grows the new capacity from
     /// there. Each of `stages` must be at least the current width.
     pub fn widened(&self, stages: [usize; 5], device: &Device) -> Result<Self> {
+        self.grown(self.in_channels, stages, device)
+    }
+
+    /// The same function taking `in_channels` inputs, the current ones first: the first conv's
+    /// weights from the new input planes start at zero (the step from an RGB SegNet to an RGB +
+    /// normals one, [`crate::preprocess::normals`]). At least the current count.
+    pub fn with_input_channels(&self, in_channels: usize, device: &Device) -> Result<Self> {
+        self.grown(in_channels, self.stages(), device)
+    }
+
+    fn grown(&self, in_channels: usize, stages: [usize; 5], device: &Device) -> Result<Self> {
         let old = self.stages();
         if stages.iter().zip(&old).any(|(new, old)| new < old) {
             return Err(Error::InvalidArgument(format!("SegNet stages {stages:?} are narrower than the current {old:?}")));
         }
+        if in_channels < self.in_channels {
+            return Err(Error::InvalidArgument(format!("SegNet input of {in_channels} channels is narrower than the current {}", self.in_channels)));
+        }
         let labels = self.classifier.weight.dims()[0];
-        let config = SegNetConfig { in_channels: self.in_channels, num_labels: labels, stages };
+        let config = SegNetConfig { in_channels, num_labels: labels, stages };
         let mut wide = SegNet::new(&config, &device.clone())?;
         for (new_stage, old_stage) in wide.encoder.iter_mut().chain(wide.decoder.iter_mut()).zip(self.encoder.iter().chain(&self.decoder)) {
             for (new, old) in new_stage.iter_mut().zip(old_stage) {
@@ -270,6 +284,31 @@ mod tests {
         assert!(row(12, 3).iter().any(|v| *v != 0.0), "new output channel has incoming weights");
         assert!(row(3, 12).iter().all(|v| *v == 0.0), "old output ignores the new input channel");
         assert!(net.widened([2, 6, 8, 8, 8], &device).is_err(), "narrowing is refused");
+    }
+
+    #[test]
+    fn added_input_planes_start_ignored_and_trainable() {
+        let device = Device::flex();
+        let _exact = crate::nn::winograd::ModeGuard::new(crate::nn::winograd::Mode::Off);
+        let (_, net) = small_with_statistics(&device, |i| -(0.5 + 0.1 * i as f32));
+        let rgb = Tensor::<4>::random([1, 3, 64, 64], burn::tensor::Distribution::Uniform(-2.0, 2.0), &device);
+        let normals = Tensor::<4>::random([1, 3, 64, 64], burn::tensor::Distribution::Uniform(-1.0, 1.0), &device);
+        let want = net.forward(rgb.clone()).unwrap().into_data().try_to_vec::<f32>().unwrap();
+        let rgbn = net.with_input_channels(6, &device).unwrap();
+        assert_eq!((rgbn.in_channels, rgbn.stages()), (6, net.stages()));
+        let got = rgbn.forward(Tensor::cat(vec![rgb.clone(), normals], 1)).unwrap().into_data().try_to_vec::<f32>().unwrap();
+        let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let worst = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(worst <= 1e-5 * scale.max(1.0), "logits differ by {worst} (scale {scale})");
+        // The new planes' weights are zero (the old outputs ignore them), the old ones kept.
+        let w = rgbn.encoder[0][0].conv.weight.val().into_data().try_to_vec::<f32>().unwrap(); // [4, 6, 3, 3]
+        let old = net.encoder[0][0].conv.weight.val().into_data().try_to_vec::<f32>().unwrap(); // [4, 3, 3, 3]
+        for o in 0..4 {
+            assert!(w[(o * 6 + 3) * 9..(o * 6 + 6) * 9].iter().all(|v| *v == 0.0));
+            assert_eq!(&w[o * 54..o * 54 + 27], &old[o * 27..o * 27 + 27]);
+        }
+        assert!(rgbn.forward(rgb).is_err(), "a 6-channel SegNet refuses RGB alone");
+        assert!(rgbn.with_input_channels(3, &device).is_err(), "dropping inputs is refused");
     }
 
     #[test]

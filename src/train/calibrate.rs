@@ -15,8 +15,7 @@ use crate::data::bop::BopScene;
 use crate::error::{Error, Result};
 use crate::nn::SegNet;
 use crate::nn::estimate::image_tensor;
-use crate::nn::reference::normalize_rgb;
-use crate::pipeline::segnet_input;
+use crate::pipeline::{segnet_input, segnet_planes};
 use crate::weights;
 use burn::prelude::*;
 use serde::Serialize;
@@ -303,8 +302,9 @@ pub fn collect_logits(bundle: &Bundle, data: &[PathBuf], max_frames: usize, stri
                 }
             }
             let (rgb, small, pw, ph) = segnet_input(&sample.rgb.data, &truth, w, hh, factor);
-            let planes = normalize_rgb(&rgb, pw * ph).ok_or_else(|| Error::SizeMismatch("frame buffer".into()))?;
-            let logits = segnet.forward(image_tensor(planes, 3, ph, pw, &device)?)?;
+            let channels = segnet.in_channels;
+            let planes = segnet_planes(&rgb, &sample.depth.data, w, hh, &sample.intrinsics, factor, (pw, ph), channels)?;
+            let logits = segnet.forward(image_tensor(planes, channels, ph, pw, &device)?)?;
             let logits: Vec<f32> = logits.into_data().try_to_vec::<f32>().map_err(|e| Error::Backend(format!("SegNet logits: {e:?}")))?;
             set.push(&logits, &small, ph, pw, hh / factor, w / factor, stride)?;
             frames += 1;

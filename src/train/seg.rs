@@ -5,13 +5,12 @@
 
 use super::examples::{Augment, jitter_colours};
 use super::pose::{TrainState, find_scenes};
-use crate::pipeline::segnet_input;
+use crate::pipeline::{segnet_input, segnet_planes};
 use crate::bundle::SEGNET;
 use crate::data::bop::BopScene;
 use crate::data::progress::{Progress, format_duration};
 use crate::error::{Error, Result};
 use crate::nn::SegNet;
-use crate::nn::reference::normalize_rgb;
 use crate::preprocess::crop::SplitMix64;
 use crate::weights;
 use burn::module::Module;
@@ -117,7 +116,8 @@ pub fn class_balance_weights(labels: &[i64], gamma: f32) -> Vec<f32> {
     labels.iter().map(|l| weight.get(l).copied().unwrap_or(1.0)).collect()
 }
 
-/// One training image at the SegNet's input size: normalised planes `[3, h, w]` and labels.
+/// One training image at the SegNet's input size: normalised planes `[c, h, w]` (colour, then
+/// normals for an RGB-D SegNet) and labels.
 #[derive(Debug, Clone)]
 pub struct SegImage {
     pub planes: Vec<f32>,
@@ -155,7 +155,7 @@ impl SegShare {
             let target: Vec<i64> = group.iter().flat_map(|g| g.labels.iter().copied()).collect();
             let weights: Vec<f32> = group.iter().flat_map(|g| g.weights.iter().copied()).collect();
             let group_total: f32 = weights.iter().sum();
-            let x = Tensor::from_data(TensorData::new(planes, [b, 3, height, width]), &device);
+            let x = Tensor::from_data(TensorData::new(planes, [b, segnet.in_channels, height, width]), &device);
             let logits = segnet.forward(x)?;
             let predicted = SegNet::labels(logits.clone().detach()).into_data().try_into_vec_as::<i64>().map_err(|e| Error::Backend(format!("{e:?}")))?;
             let error = predicted.iter().zip(&target).filter(|(a, b)| a != b).count() as f32 / target.len().max(1) as f32;
@@ -211,6 +211,7 @@ pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Resu
     let parallel = DataParallel::<SegNet>::new(super::training_devices(&config.device)?)?;
     let device = parallel.main_device().clone();
     let mut segnet = weights::load_bytes(SegNet::new(&header.config.segnet, &device)?, &run.start_weights()?)?.train();
+    let channels = header.config.segnet.in_channels;
     let mut optim = run.optimizer()?;
     // Label value (object id in the images) → SegNet class.
     let mut lut = [0u8; 256];
@@ -253,6 +254,16 @@ pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Resu
                     } else {
                         (std::borrow::Cow::Borrowed(&sample.rgb.data[..]), labels)
                     };
+                    // Mirrored depth seen through the mirrored camera (its principal point
+                    // reflected), so the normals are those of the mirrored scene.
+                    let (depth_in, k_in) = if mirror && channels != 3 {
+                        let bytes: Vec<u8> = sample.depth.data.iter().flat_map(|d| d.to_le_bytes()).collect();
+                        let flipped: Vec<f32> = mirrored(&bytes, w, h, 4).chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+                        let k = sample.intrinsics;
+                        (std::borrow::Cow::Owned(flipped), crate::Intrinsics { cx: (w - 1) as f64 - k.cx, ..k })
+                    } else {
+                        (std::borrow::Cow::Borrowed(&sample.depth.data[..]), sample.intrinsics)
+                    };
                     // Jitter at the network's resolution (factor² fewer pixels: the full-size jitter
                     // was a sixth of a step). Colour changes are per-pixel affine, so the order
                     // barely matters; Gaussian noise averaged by the f×f box filter has σ/f, so
@@ -260,7 +271,7 @@ pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Resu
                     let (mut rgb, labels, pw, ph) = segnet_input(&rgb_in, &labels, w, h, factor);
                     let augment = Augment { pixel_noise: config.augment.pixel_noise / factor as f32, ..config.augment };
                     jitter_colours(&mut rgb, &augment, &mut rng);
-                    let planes = normalize_rgb(&rgb, pw * ph).ok_or_else(|| Error::SizeMismatch("image".into()))?;
+                    let planes = segnet_planes(&rgb, &depth_in, w, h, &k_in, factor, (pw, ph), channels)?;
                     pending.push(SegImage { planes, labels: labels.iter().map(|&l| l as i64).collect(), weights: Vec::new(), width: pw, height: ph });
                 }
             }
