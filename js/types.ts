@@ -270,14 +270,18 @@ export interface EstimateOptions {
    */
   segnetFlip?: boolean;
   /**
-   * Not part of MaskedFusion. SegNet's labelled pixels are grouped into blobs that touch in
-   * the image and in depth; when a blob holds several classes and is no larger than its main
-   * class's object, each of those classes is posed on the whole blob (with the depth ICP) and
-   * the one whose model best fits the blob's depth gets the blob's pixels that its model
-   * explains: the pieces of one object that a small SegNet split between look-alike classes
-   * become one mask again. The other classes keep their own masks. Needs the model's meshes
+   * Not part of MaskedFusion. SegNet's labelled pixels off the table (the support plane found
+   * in the depth) are grouped into blobs that touch in the image and in depth, and each blob
+   * goes to one class: when it holds several classes and is no larger than its main class's
+   * object, each of those classes is posed on the whole blob (with the depth ICP) and the one
+   * whose model best fits the blob's depth takes the blob's pixels that its model explains (the
+   * pieces of one object that a small SegNet split between look-alike classes become one mask
+   * again); a blob larger than its main class's object is split by that class's posed model.
+   * Each class then keeps one blob, the one its posed model explains best; its other blobs go
+   * to a class that has none and fits them (an object labelled as a look-alike that is also in
+   * the frame), else to none (a duplicate detection). Needs the model's meshes
    * (`INVALID_ARGUMENT` otherwise; the default model has them); one PoseNet pass and ICP more
-   * per candidate of each mixed blob. Default false; no effect when you supply `masks`.
+   * per candidate. Default false; no effect when you supply `masks`.
    */
   segnetBlobs?: boolean;
   /**

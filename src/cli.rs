@@ -1011,9 +1011,11 @@ struct PoseArgs {
     /// (test-time augmentation, twice the segmentation work).
     #[arg(long)]
     segnet_flip: bool,
-    /// SegNet masks: each depth-connected blob of labelled pixels no larger than an object gets
-    /// one class, the qualifying class whose posed model best fits its depth. Not part of
-    /// MaskedFusion.
+    /// SegNet masks: labelled pixels off the table, grouped into depth-connected blobs, each
+    /// blob owned by one class (the qualifying class whose posed model best fits its depth; a
+    /// blob larger than its class split by that class's posed model) and each class owning
+    /// one blob (its other blobs go to a class that has none and fits, or to none). Not part
+    /// of MaskedFusion.
     #[arg(long)]
     segnet_blobs: bool,
     /// SegNet masks: each mask also gains the unlabelled pixels that continue its surface in

@@ -674,23 +674,28 @@ impl SegNetSegmenter<'_> {
     }
 
     /// `Some(options)`: SegNet's labelled pixels are also grouped into depth-connected blobs
-    /// ([`preprocess::depth_blobs`]), and a blob that holds several classes can be one object.
-    /// Its candidates are the classes whose mean SegNet probability over the blob is
-    /// [`BLOB_MIN_SHARE`] or more and whose diameter is no smaller than the blob's robust extent
-    /// ([`preprocess::blob_extent`]), at most [`BLOB_MAX_CANDIDATES`] of the most probable; the
-    /// class with most pixels must be one of them (else the blob is larger than its main object
-    /// and is left alone). A blob of one class is looked at when another class's mean
-    /// probability also reaches [`BLOB_MIN_SHARE`]. Each candidate is posed on the whole blob with `options` (the ICP at
-    /// least [`BLOB_ICP_ITERATIONS`] iterations) and the one whose posed model best explains the
-    /// blob's points wins: the share within [`BLOB_FIT_M`] of the model's surface, less the share
-    /// of model points in front of the observed surface by more than that (as [`depth_fit`], at
-    /// one distance for every class, so that larger models are not favoured). Its mask gains
-    /// the other classes' pixels of the blob that its posed model explains (at least
-    /// [`BLOB_EXPLAINED`] of each class's points there): the fragments of one object that SegNet
-    /// split between look-alike classes join, another object that touches it does not. The other
-    /// classes keep their own masks, so a wrong choice costs no detection. Blobs under
-    /// [`BLOB_MIN_PIXELS`] change nothing. Needs the bundle's meshes. Ignored with
-    /// [`Self::raw`]. Not part of MaskedFusion.
+    /// ([`preprocess::depth_blobs`]; under [`BLOB_MIN_PIXELS`] they change nothing), and each
+    /// blob goes to one class. A blob of one class, or one larger than its majority class
+    /// (robust extent, [`preprocess::blob_extent`], above its diameter: more than one object, or
+    /// labels spilled onto the background), is its majority's. Otherwise its candidates are the
+    /// classes whose mean SegNet probability over the blob is [`BLOB_MIN_SHARE`] or more and
+    /// whose diameter is no smaller than its extent, at most [`BLOB_MAX_CANDIDATES`] of the most
+    /// probable (the majority among them); each is posed on the whole blob with `options` (the
+    /// ICP at least [`BLOB_ICP_ITERATIONS`] iterations) and the one whose posed model best
+    /// explains the blob's points wins: the share within [`BLOB_FIT_M`] of the model's surface,
+    /// less the share of model points in front of the observed surface by more than that (as
+    /// [`depth_fit`], at one distance for every class, so that larger models are not favoured).
+    /// The winner takes the other classes' pixels of the blob that its posed model explains (at
+    /// least [`BLOB_EXPLAINED`] of each class's points there): the fragments of one object that
+    /// SegNet split between look-alike classes join, another object that touches it does not.
+    ///
+    /// A class is one object, so of the blobs a class wins, the one where its posed model
+    /// explains most pixels stays its own. Each other one (largest first, from
+    /// [`BLOB_ORPHAN_MIN_PIXELS`] up) goes, whole, to the best-fitting of the most probable
+    /// classes that own no blob when its fit reaches [`BLOB_ORPHAN_FIT`] (SegNet gave an object
+    /// the label of a look-alike that is also in the frame), else to the background (a duplicate
+    /// detection). A class keeps no label outside its blob. Needs the bundle's meshes. Ignored
+    /// with [`Self::raw`]. Not part of MaskedFusion.
     pub fn blobs(mut self, options: Option<EstimateOptions>) -> Self {
         self.blobs = options;
         self
@@ -746,9 +751,10 @@ impl SegNetSegmenter<'_> {
         Ok(())
     }
 
-    /// The pixels each blob's winning class gains (see [`Self::blobs`]), from `labels` (SegNet's
-    /// label values at the frame's size): (class index, pixel indices).
-    async fn regroup(&self, frame: &RgbdFrame, labels: &[i64], scores: &LabelScores, options: &EstimateOptions) -> Result<Vec<(usize, Vec<usize>)>> {
+    /// Who owns each depth-connected blob of labelled pixels (see [`Self::blobs`]), from
+    /// `labels` (SegNet's label values at the frame's size): the blobs won by a class, and the
+    /// blobs no class keeps.
+    async fn regroup(&self, frame: &RgbdFrame, labels: &[i64], scores: &LabelScores, options: &EstimateOptions) -> Result<Regrouped> {
         let (w, h) = (frame.width() as usize, frame.height() as usize);
         let classes = &self.estimator.classes;
         let mut trees = Vec::with_capacity(classes.len());
@@ -758,10 +764,21 @@ impl SegNetSegmenter<'_> {
             })?);
         }
         let owner: Vec<Option<usize>> = labels.iter().map(|&l| classes.iter().position(|c| c.label as i64 == l)).collect();
-        let foreground: Vec<bool> = owner.iter().map(Option::is_some).collect();
         let depth = &frame.depth().data;
         let k = frame.intrinsics();
         let view = DepthView { depth, width: w, height: h, k };
+        // Labels spilled onto the table (within BLOB_PLANE_M of the support plane, or beyond
+        // it) belong to no blob: through them objects would join.
+        let plane = preprocess::grow::support_plane(depth, w, k, GROW_PLANE_SEED);
+        let foreground: Vec<bool> = (0..w * h)
+            .map(|i| {
+                owner[i].is_some()
+                    && plane.as_ref().is_none_or(|plane| {
+                        preprocess::cloud::pixel_point(depth, w, k, i)
+                            .is_none_or(|p| plane.distance(p) * plane.offset.signum() > BLOB_PLANE_M)
+                    })
+            })
+            .collect();
         // A blob's (or a piece's) 3-D points, at most ICP_MAX_POINTS of them.
         let points = |pixels: Vec<usize>| -> Vec<[f64; 3]> {
             let (_, all) = preprocess::cloud::frame_points(depth, w, k, pixels);
@@ -769,80 +786,227 @@ impl SegNetSegmenter<'_> {
             all.iter().step_by(stride).map(|p| p.map(f64::from)).collect()
         };
         let verify = EstimateOptions { icp_iterations: options.icp_iterations.max(BLOB_ICP_ITERATIONS), ..options.clone() };
-        let mut additions = Vec::new();
-        for (b, blob) in preprocess::depth_blobs(&foreground, depth, w, h).into_iter().enumerate() {
+        // Class `c` posed on the whole blob `b`: its fit to the blob's points and the pose.
+        // The split of a blob larger than its majority class needs a rough pose only.
+        let rough = EstimateOptions { pose_hypotheses: 1, pose_turns: 0, pose_flips: false, ..verify.clone() };
+        let pose_with = async |b: &Blob, index: usize, c: usize, options: &EstimateOptions| -> Result<Option<(f64, Pose)>> {
+            let info = &classes[c];
+            let m = ObjectMask { class: c, mask: clean_segnet_mask(&b.whole, frame, info.diameter) };
+            let mut rng = SplitMix64::new(options.seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xB10B);
+            match self.estimator.estimate_object(frame, &m, info, options, &mut rng).await {
+                Ok(posed) => Ok(Some((fit_at(trees[c], &b.observed, &view, &posed.pose, BLOB_FIT_M), posed.pose))),
+                Err(Error::InvalidMask(_)) => Ok(None),
+                Err(e) => Err(e),
+            }
+        };
+        let pose_on = async |b: &Blob, index: usize, c: usize| pose_with(b, index, c, &verify).await;
+        let make_blob = |pixels: Vec<usize>| -> Result<Blob> {
             let mut counts = vec![0usize; classes.len()];
-            for &i in &blob {
+            for &i in &pixels {
                 if let Some(c) = owner[i] {
                     counts[c] += 1;
                 }
             }
-            if blob.len() < BLOB_MIN_PIXELS {
-                continue;
-            }
             // Each class's mean probability over the blob.
             let mean: Vec<f64> = classes
                 .iter()
-                .map(|c| blob.iter().map(|&i| f64::from(scores.at(c.label as usize, i))).sum::<f64>() / blob.len() as f64)
+                .map(|c| pixels.iter().map(|&i| f64::from(scores.at(c.label as usize, i))).sum::<f64>() / pixels.len() as f64)
                 .collect();
-            let mixed = counts.iter().filter(|&&n| n > 0).count() > 1;
-            if !mixed && mean.iter().filter(|&&p| p >= BLOB_MIN_SHARE).count() < 2 {
-                continue;
-            }
-            let Some(extent) = preprocess::blob_extent(&blob, depth, w, k, GATE_MIN_POINTS) else {
-                continue;
-            };
-            let mut candidates: Vec<usize> = (0..classes.len())
-                .filter(|&c| mean[c] >= BLOB_MIN_SHARE && f64::from(extent) <= classes[c].diameter)
-                .collect();
-            candidates.sort_by(|&a, &b| mean[b].total_cmp(&mean[a]));
-            candidates.truncate(BLOB_MAX_CANDIDATES);
-            // The class with most pixels must fit: a blob too large for it is more than one
-            // object (or labels spilled onto the background).
-            let top = (0..classes.len()).max_by_key(|&c| (counts[c], std::cmp::Reverse(c))).unwrap_or(0);
-            if !candidates.contains(&top) {
-                continue;
-            }
-            let observed = points(blob.clone());
+            let extent = preprocess::blob_extent(&pixels, depth, w, k, GATE_MIN_POINTS).map(f64::from);
             let mut mask = vec![0u8; w * h];
-            for &i in &blob {
+            for &i in &pixels {
                 mask[i] = 255;
             }
             let whole = Mask::new(w, h, mask)?;
+            let observed = points(pixels.clone());
+            Ok(Blob { pixels, counts, mean, extent, whole, observed })
+        };
+        let majority = |blob: &Blob| (0..classes.len()).max_by_key(|&c| (blob.counts[c], std::cmp::Reverse(c))).unwrap_or(0);
+        // A blob larger than its majority class is more than one object (touching in depth):
+        // that class is posed on it, and what its posed model does not explain splits off into
+        // blobs of their own. `presplit[b]`: the majority's win of such an explained part.
+        let mut blobs = Vec::new();
+        let mut presplit: Vec<Option<(usize, Option<(f64, Pose)>)>> = Vec::new();
+        for pixels in preprocess::depth_blobs(&foreground, depth, w, h) {
+            if pixels.len() < BLOB_MIN_PIXELS {
+                continue;
+            }
+            let blob = make_blob(pixels)?;
+            let top = majority(&blob);
+            if blob.extent.is_some_and(|e| e > classes[top].diameter)
+                && let Some((_, pose)) = pose_with(&blob, blobs.len(), top, &rough).await?
+            {
+                let inverse = pose.inverse();
+                let (explained, rest): (Vec<usize>, Vec<usize>) = blob.pixels.iter().partition(|&&i| {
+                    preprocess::cloud::pixel_point(depth, w, k, i).is_none_or(|p| {
+                        trees[top].nearest(inverse.transform_point(p.map(f64::from))).is_some_and(|(_, d2)| d2 <= BLOB_SPLIT_M * BLOB_SPLIT_M)
+                    })
+                });
+                if explained.len() >= BLOB_MIN_PIXELS && rest.len() >= BLOB_MIN_PIXELS {
+                    let part = make_blob(explained)?;
+                    let fit = fit_at(trees[top], &part.observed, &view, &pose, BLOB_FIT_M);
+                    blobs.push(part);
+                    presplit.push(Some((top, Some((fit, pose)))));
+                    let mut left = vec![false; w * h];
+                    for &i in &rest {
+                        left[i] = true;
+                    }
+                    for piece in preprocess::depth_blobs(&left, depth, w, h) {
+                        if piece.len() >= BLOB_MIN_PIXELS {
+                            blobs.push(make_blob(piece)?);
+                            presplit.push(None);
+                        }
+                    }
+                    continue;
+                }
+            }
+            blobs.push(blob);
+            presplit.push(None);
+        }
+        // Each blob's winner: the majority class of a blob of one class, else the candidate
+        // whose posed model fits the blob's depth best.
+        let mut wins: Vec<Option<(usize, Option<(f64, Pose)>)>> = Vec::with_capacity(blobs.len());
+        for (b, blob) in blobs.iter().enumerate() {
+            if let Some(win) = presplit[b].take() {
+                wins.push(Some(win));
+                continue;
+            }
+            let top = majority(blob);
+            let mixed = blob.counts.iter().filter(|&&n| n > 0).count() > 1;
+            let Some(extent) = blob.extent else {
+                wins.push(None);
+                continue;
+            };
+            if !mixed && blob.mean.iter().filter(|&&p| p >= BLOB_MIN_SHARE).count() < 2 {
+                wins.push(Some((top, None)));
+                continue;
+            }
+            let mut candidates: Vec<usize> = (0..classes.len())
+                .filter(|&c| blob.mean[c] >= BLOB_MIN_SHARE && extent <= classes[c].diameter)
+                .collect();
+            candidates.sort_by(|&a, &c| blob.mean[c].total_cmp(&blob.mean[a]));
+            candidates.truncate(BLOB_MAX_CANDIDATES);
+            // The class with most pixels must fit: a blob too large for it is more than one
+            // object (or labels spilled onto the background), and stays its majority's.
+            if !candidates.contains(&top) {
+                wins.push(Some((top, None)));
+                continue;
+            }
             let mut best: Option<(f64, usize, Pose)> = None;
             for &c in &candidates {
-                let info = &classes[c];
-                let m = ObjectMask { class: c, mask: clean_segnet_mask(&whole, frame, info.diameter) };
-                let mut rng = SplitMix64::new(options.seed ^ (b as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xB10B);
-                let pose = match self.estimator.estimate_object(frame, &m, info, &verify, &mut rng).await {
-                    Ok(posed) => posed.pose,
-                    Err(Error::InvalidMask(_)) => continue,
-                    Err(e) => return Err(e),
-                };
-                let fit = fit_at(trees[c], &observed, &view, &pose, BLOB_FIT_M);
-                // Strictly better: on a tie the more probable class stays.
-                if best.as_ref().is_none_or(|(f, _, _)| fit > *f) {
+                if let Some((fit, pose)) = pose_on(blob, b, c).await? {
+                    // Strictly better: on a tie the more probable class stays.
+                    if best.as_ref().is_none_or(|(f, _, _)| fit > *f) {
+                        best = Some((fit, c, pose));
+                    }
+                }
+            }
+            wins.push(best.map(|(fit, c, pose)| (c, Some((fit, pose)))));
+        }
+        // A class is one object: of the blobs it won, the best-fitting one stays its own; the
+        // others go to a class that won none, the best-fitting of the most probable ones,
+        // when its fit is at least BLOB_ORPHAN_FIT; else to no class.
+        let mut orphans = Vec::new();
+        for c in 0..classes.len() {
+            let won: Vec<usize> = (0..blobs.len()).filter(|&b| wins[b].as_ref().is_some_and(|(x, _)| *x == c)).collect();
+            if won.len() < 2 {
+                continue;
+            }
+            let mut fits = Vec::with_capacity(won.len());
+            for &b in &won {
+                if wins[b].as_ref().is_some_and(|(_, f)| f.is_none()) {
+                    let posed = pose_on(&blobs[b], b, c).await?;
+                    wins[b] = Some((c, posed));
+                }
+                fits.push(wins[b].as_ref().and_then(|(_, f)| f.as_ref().map(|(fit, _)| *fit)).unwrap_or(f64::NEG_INFINITY));
+            }
+            // Scored by the pixels its posed model explains: a small patch is easily fitted.
+            let explained: Vec<f64> = won.iter().zip(&fits).map(|(&b, f)| f.max(0.0) * blobs[b].pixels.len() as f64).collect();
+            let keep = (0..won.len()).max_by(|&a, &b| explained[a].total_cmp(&explained[b])).unwrap_or(0);
+            for (j, &b) in won.iter().enumerate() {
+                if j != keep {
+                    orphans.push(b);
+                    wins[b] = None;
+                }
+            }
+        }
+        orphans.sort_by_key(|&b| std::cmp::Reverse(blobs[b].pixels.len()));
+        let mut dropped = Vec::new();
+        for b in orphans {
+            let blob = &blobs[b];
+            let taken: Vec<bool> = (0..classes.len()).map(|c| wins.iter().any(|x| x.as_ref().is_some_and(|(y, _)| *y == c))).collect();
+            let extent = blob.extent.unwrap_or(f64::INFINITY);
+            let big = blob.pixels.len() >= BLOB_ORPHAN_MIN_PIXELS;
+            let mut candidates: Vec<usize> = (0..classes.len()).filter(|&c| big && !taken[c] && extent <= classes[c].diameter).collect();
+            candidates.sort_by(|&a, &c| blob.mean[c].total_cmp(&blob.mean[a]));
+            candidates.truncate(BLOB_MAX_CANDIDATES);
+            let mut best: Option<(f64, usize, Pose)> = None;
+            for &c in &candidates {
+                if let Some((fit, pose)) = pose_on(blob, b, c).await?
+                    && fit >= BLOB_ORPHAN_FIT
+                    && best.as_ref().is_none_or(|(f, _, _)| fit > *f)
+                {
                     best = Some((fit, c, pose));
                 }
             }
-            let Some((_, chosen, pose)) = best else {
-                continue;
-            };
-            let mut joined = Vec::new();
-            for c in (0..classes.len()).filter(|&c| c != chosen && counts[c] > 0) {
-                let pixels: Vec<usize> = blob.iter().copied().filter(|&i| owner[i] == Some(c)).collect();
-                let piece = points(pixels.clone());
-                if !piece.is_empty() && icp::inlier_fraction(trees[chosen], &piece, &pose, BLOB_FIT_M) >= BLOB_EXPLAINED {
-                    joined.extend(pixels);
-                }
-            }
-            if !joined.is_empty() {
-                joined.sort_unstable();
-                additions.push((chosen, joined));
+            match best {
+                Some((fit, c, pose)) => wins[b] = Some((c, Some((fit, pose)))),
+                None => dropped.push(blob.pixels.clone()),
             }
         }
-        Ok(additions)
+        let mut won = Vec::new();
+        for (blob, win) in blobs.iter().zip(wins) {
+            let Some((chosen, posed)) = win else { continue };
+            // The other classes' pieces of the blob that the winner's posed model explains (all
+            // of them for a blob no label of the winner's was in).
+            let mut joined = Vec::new();
+            if let Some((_, pose)) = &posed {
+                for c in (0..classes.len()).filter(|&c| c != chosen && blob.counts[c] > 0) {
+                    let pixels: Vec<usize> = blob.pixels.iter().copied().filter(|&i| owner[i] == Some(c)).collect();
+                    let piece = points(pixels.clone());
+                    let whole = blob.counts[chosen] == 0;
+                    if whole || (!piece.is_empty() && icp::inlier_fraction(trees[chosen], &piece, pose, BLOB_FIT_M) >= BLOB_EXPLAINED) {
+                        joined.extend(pixels);
+                    }
+                }
+            }
+            joined.sort_unstable();
+            won.push(BlobWin { class: chosen, blob: blob.pixels.clone(), joined });
+        }
+        Ok(Regrouped { won, dropped })
     }
+}
+
+/// A depth-connected blob of labelled pixels ([`SegNetSegmenter::regroup`]).
+struct Blob {
+    pixels: Vec<usize>,
+    /// Labelled pixels per class.
+    counts: Vec<usize>,
+    /// Mean SegNet probability per class.
+    mean: Vec<f64>,
+    /// Robust extent (metres), `None` with too few depth readings.
+    extent: Option<f64>,
+    whole: Mask,
+    /// Its 3-D points (at most ICP_MAX_POINTS).
+    observed: Vec<[f64; 3]>,
+}
+
+/// What [`SegNetSegmenter::regroup`] found.
+#[derive(Debug)]
+struct Regrouped {
+    won: Vec<BlobWin>,
+    /// Blobs of a class that owns a better-fitting one, which no other class fits.
+    dropped: Vec<Vec<usize>>,
+}
+
+/// A blob of [`SegNetSegmenter::blobs`] and the class that won it.
+#[derive(Debug)]
+struct BlobWin {
+    class: usize,
+    /// The blob's pixels.
+    blob: Vec<usize>,
+    /// The pixels of other classes in the blob that the winner's posed model explains.
+    joined: Vec<usize>,
 }
 
 /// How far from a mask's median point [`SegNetSegmenter::grow`] adds pixels, in diameters of
@@ -864,6 +1028,17 @@ pub const BLOB_EXPLAINED: f64 = 0.5;
 pub const BLOB_FIT_M: f64 = 0.005;
 /// The most classes a blob is posed as (those of highest mean probability).
 pub const BLOB_MAX_CANDIDATES: usize = 3;
+/// The least fit (see [`BLOB_FIT_M`]) with which a class that won no blob takes a blob of a class
+/// that owns a better-fitting one.
+pub const BLOB_ORPHAN_FIT: f64 = 0.5;
+/// How near (metres) a pixel's point must lie to the posed model of a blob's majority class to
+/// stay in the blob when a blob larger than that class is split.
+pub const BLOB_SPLIT_M: f64 = 0.01;
+/// How far (metres) a labelled pixel's point must lie off the support plane, on the camera's
+/// side, to be in a blob of [`SegNetSegmenter::blobs`].
+pub const BLOB_PLANE_M: f32 = 0.01;
+/// Smaller blobs of a class that owns a better one go to no class.
+pub const BLOB_ORPHAN_MIN_PIXELS: usize = 300;
 
 /// SegNet's probability of each label at its own resolution, read at frame pixels as the labels
 /// are upsampled (nearest; pixels past the last full block use the last one).
@@ -958,10 +1133,32 @@ impl Segmenter for SegNetSegmenter<'_> {
                 labels[r * w + c] = small[sr * pw + (c / f).min(sw - 1)];
             }
         }
-        let additions = match (&self.blobs, &scores) {
+        let Regrouped { won: wins, dropped } = match (&self.blobs, &scores) {
             (Some(options), Some(scores)) => Scoped::new(self.estimator.convs.clone(), self.regroup(frame, &labels, scores, options)).await?,
-            _ => Vec::new(),
+            _ => Regrouped { won: Vec::new(), dropped: Vec::new() },
         };
+        // Each blob is its winner's alone: the pieces it explains leave their classes, a class
+        // keeps no label outside its blob, and the blobs no class keeps go to the background.
+        for &i in dropped.iter().flatten() {
+            labels[i] = 0;
+        }
+        for win in &wins {
+            for &i in &win.joined {
+                labels[i] = self.estimator.classes[win.class].label as i64;
+            }
+        }
+        for win in &wins {
+            let label = self.estimator.classes[win.class].label as i64;
+            let mut inside = vec![false; w * h];
+            for &i in win.blob.iter().chain(&win.joined) {
+                inside[i] = true;
+            }
+            for (l, &keep) in labels.iter_mut().zip(&inside) {
+                if *l == label && !keep {
+                    *l = 0;
+                }
+            }
+        }
         let pw = w;
         let mut masks = Vec::new();
         for (class, info) in self.estimator.classes.iter().enumerate() {
@@ -974,12 +1171,6 @@ impl Segmenter for SegNetSegmenter<'_> {
                         any = true;
                     }
                 }
-            }
-            for (_, pixels) in additions.iter().filter(|(c, _)| *c == class) {
-                for &i in pixels {
-                    data[i] = 255;
-                }
-                any = true;
             }
             if any {
                 let mask = Mask::new(w, h, data)?;
@@ -1442,22 +1633,117 @@ mod tests {
             onehot[l as usize * w * h + i] = 1.0;
         }
         let scores = LabelScores { probs: onehot, plane: w * h, pw: w, f: 1, sw: w, sh: h, w };
-        let additions = futures_lite::future::block_on(seg.regroup(&frame, &split, &scores, &options)).unwrap();
+        let regrouped = futures_lite::future::block_on(seg.regroup(&frame, &split, &scores, &options)).unwrap();
         let egg_class = est.classes().iter().position(|c| c.label as i64 == eggbox).unwrap();
         let mut joined = split.clone();
-        for (class, pixels) in &additions {
-            assert_eq!(*class, egg_class, "only the egg box gains pixels");
-            for &i in pixels {
+        for win in regrouped.won.iter().filter(|b| !b.joined.is_empty()) {
+            assert_eq!(win.class, egg_class, "only the egg box gains pixels");
+            for &i in &win.joined {
                 assert_eq!(annotated[i], eggbox, "pixel {i} of another object joins the egg box");
                 joined[i] = eggbox;
             }
         }
         assert!(share(&joined) > 0.95, "after regrouping {:.3} of the egg box is in its mask", share(&joined));
+        assert!(regrouped.dropped.is_empty(), "every object is its own class's only blob");
         // Without meshes the option is a typed error, not a guess.
         let mut bare = Estimator::from_bundle(&Bundle::from_bytes(&bytes).unwrap(), Device::flex()).unwrap();
         bare.icp_models = vec![None; bare.classes.len()];
         let seg = bare.segmenter().unwrap().blobs(Some(options.clone()));
         let e = futures_lite::future::block_on(seg.regroup(&frame, &split, &scores, &options));
         assert!(matches!(&e, Err(Error::InvalidArgument(m)) if m.contains("segnetBlobs")), "{e:?}");
+    }
+
+    /// The blob regrouping with a whole object labelled as another object of the frame (the egg
+    /// box labelled can, as SegNet does with look-alike pale objects): the can keeps its own
+    /// blob, the egg box's blob goes to the egg box, the one class that won none, and a patch
+    /// of table also labelled can goes to no class (it lies on the support plane).
+    #[cfg(not(target_arch = "wasm32"))]
+    #[test]
+    fn blobs_give_a_class_one_blob_and_its_other_blobs_to_the_missing_classes() {
+        let (_, est, frame, annotated) = default_model_on_a_sample();
+        let (w, h) = (frame.width() as usize, frame.height() as usize);
+        let class_of = |name: &str| est.classes().iter().position(|c| c.name == name).unwrap();
+        let label_of = |name: &str| est.classes()[class_of(name)].label as i64;
+        let (eggbox, egg, _) = egg_box_pixels(&est, &annotated, w);
+        let can = label_of("can");
+        assert!(annotated.iter().filter(|&&l| l == can).count() > 1000, "the sample shows the can");
+        let mut relabelled: Vec<i64> = annotated.iter().map(|&l| if l == eggbox { can } else { l }).collect();
+        // A 40-pixel square of table, away from every object, labelled can too.
+        let depth = &frame.depth().data;
+        let clear = |r0: usize, c0: usize| {
+            (r0.saturating_sub(20)..(r0 + 60).min(h)).all(|r| (c0.saturating_sub(20)..(c0 + 60).min(w)).all(|c| annotated[r * w + c] == 0))
+                && (r0..r0 + 40).all(|r| (c0..c0 + 40).all(|c| depth[r * w + c] > 0.0))
+        };
+        let (r0, c0) = (0..h - 40).step_by(20).flat_map(|r| (0..w - 40).step_by(20).map(move |c| (r, c))).find(|&(r, c)| clear(r, c)).expect("a clear patch of table");
+        let patch: Vec<usize> = (r0..r0 + 40).flat_map(|r| (c0..c0 + 40).map(move |c| r * w + c)).collect();
+        for &i in &patch {
+            relabelled[i] = can;
+        }
+        let options = EstimateOptions { refine_iterations: 0, pose_vote: PoseVote::Mean, ..Default::default() };
+        let seg = est.segmenter().unwrap().blobs(Some(options.clone()));
+        let n_labels = est.classes().iter().map(|c| c.label as usize).max().unwrap() + 1;
+        let mut onehot = vec![0.0f32; n_labels * w * h];
+        for (i, &l) in relabelled.iter().enumerate() {
+            onehot[l as usize * w * h + i] = 1.0;
+        }
+        let scores = LabelScores { probs: onehot, plane: w * h, pw: w, f: 1, sw: w, sh: h, w };
+        let regrouped = futures_lite::future::block_on(seg.regroup(&frame, &relabelled, &scores, &options)).unwrap();
+        let share = |win: &BlobWin, label: i64| win.blob.iter().filter(|&&i| annotated[i] == label).count() as f64 / win.blob.len() as f64;
+        let of = |class: usize| regrouped.won.iter().filter(|b| b.class == class).collect::<Vec<_>>();
+        let cans = of(class_of("can"));
+        assert_eq!(cans.len(), 1, "the can owns one blob");
+        assert!(share(cans[0], can) > 0.95, "the can's blob is the can ({:.2})", share(cans[0], can));
+        let eggs = of(class_of("eggbox"));
+        assert_eq!(eggs.len(), 1, "the egg box gets a blob");
+        assert!(share(eggs[0], eggbox) > 0.95 && eggs[0].joined.len() * 10 >= egg.len() * 9, "the egg box's blob is the egg box, all of it");
+        assert!(regrouped.won.iter().all(|b| !b.blob.iter().any(|i| patch.contains(i))), "no class owns the table patch");
+    }
+
+    /// The blob regrouping with the can's label spilled onto the table around it (SegNet's
+    /// spill on a pale surface), so that the can and the table form one blob larger than the
+    /// can: the can's posed model splits it, the can keeps the part it explains, and the table
+    /// goes to no class.
+    #[cfg(not(target_arch = "wasm32"))]
+    #[test]
+    fn blobs_split_a_blob_larger_than_its_class_by_its_posed_model() {
+        let (_, est, frame, annotated) = default_model_on_a_sample();
+        let (w, h) = (frame.width() as usize, frame.height() as usize);
+        let can_class = est.classes().iter().position(|c| c.name == "can").unwrap();
+        let can = est.classes()[can_class].label as i64;
+        let on_can: Vec<usize> = (0..w * h).filter(|&i| annotated[i] == can).collect();
+        assert!(on_can.len() > 1000, "the sample shows the can");
+        // Every background pixel within 16 pixels of the can, with a depth reading, labelled can.
+        let depth = &frame.depth().data;
+        let near = |i: usize| on_can.iter().any(|&j| (i / w).abs_diff(j / w) <= 16 && (i % w).abs_diff(j % w) <= 16);
+        let (r0, r1) = (on_can.iter().map(|&i| i / w).min().unwrap().saturating_sub(16), (on_can.iter().map(|&i| i / w).max().unwrap() + 17).min(h));
+        let spill: Vec<usize> = (r0 * w..r1 * w).filter(|&i| annotated[i] == 0 && depth[i] > 0.0 && near(i)).collect();
+        let mut labels = annotated.clone();
+        for &i in &spill {
+            labels[i] = can;
+        }
+        // The precondition: the can and the spill are one depth-connected blob, larger than the can.
+        let foreground: Vec<bool> = labels.iter().map(|&l| l == can).collect();
+        let blobs = preprocess::depth_blobs(&foreground, depth, w, h);
+        let joint = blobs.iter().max_by_key(|b| b.len()).unwrap();
+        let spilled = joint.iter().filter(|&&i| annotated[i] == 0).count();
+        assert!(spilled > on_can.len() / 4, "the spill joins the can's blob ({spilled} of {} pixels)", spill.len());
+        let extent = preprocess::blob_extent(joint, depth, w, frame.intrinsics(), GATE_MIN_POINTS).unwrap();
+        assert!(f64::from(extent) > est.classes()[can_class].diameter, "the blob ({extent} m) is larger than the can");
+        let options = EstimateOptions { refine_iterations: 0, pose_vote: PoseVote::Mean, ..Default::default() };
+        let seg = est.segmenter().unwrap().blobs(Some(options.clone()));
+        let n_labels = est.classes().iter().map(|c| c.label as usize).max().unwrap() + 1;
+        let mut onehot = vec![0.0f32; n_labels * w * h];
+        for (i, &l) in labels.iter().enumerate() {
+            onehot[l as usize * w * h + i] = 1.0;
+        }
+        let scores = LabelScores { probs: onehot, plane: w * h, pw: w, f: 1, sw: w, sh: h, w };
+        let regrouped = futures_lite::future::block_on(seg.regroup(&frame, &labels, &scores, &options)).unwrap();
+        let cans: Vec<&BlobWin> = regrouped.won.iter().filter(|b| b.class == can_class).collect();
+        assert_eq!(cans.len(), 1, "the can owns one blob");
+        let mine = cans[0].blob.iter().filter(|&&i| annotated[i] == can).count();
+        assert!(mine * 10 >= on_can.len() * 9, "the can keeps {mine} of its {} pixels", on_can.len());
+        let table = cans[0].blob.len() - mine;
+        assert!(table * 5 <= on_can.len(), "the can's blob keeps {table} pixels of table (can {})", on_can.len());
+        assert!(regrouped.won.iter().all(|b| b.blob.iter().filter(|&&i| annotated[i] == 0).count() * 5 <= b.blob.len().max(1) || b.class == can_class), "no class owns the table");
     }
 }
