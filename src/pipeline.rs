@@ -673,11 +673,15 @@ impl SegNetSegmenter<'_> {
         self
     }
 
-    /// `Some(options)`: SegNet's labelled pixels are also grouped into depth-connected blobs
-    /// ([`preprocess::depth_blobs`]; under [`BLOB_MIN_PIXELS`] they change nothing), and each
-    /// blob goes to one class. A blob of one class, or one larger than its majority class
-    /// (robust extent, [`preprocess::blob_extent`], above its diameter: more than one object, or
-    /// labels spilled onto the background), is its majority's. Otherwise its candidates are the
+    /// `Some(options)`: SegNet's labelled pixels off the support plane (more than
+    /// [`BLOB_PLANE_M`] on the camera's side of the table, [`preprocess::grow::support_plane`]:
+    /// labels spilled onto the table would join objects) are also grouped into depth-connected
+    /// blobs ([`preprocess::depth_blobs`]; under [`BLOB_MIN_PIXELS`] they change nothing), and
+    /// each blob goes to one class. A blob larger than its majority class (robust extent,
+    /// [`preprocess::blob_extent`], above its diameter: more than one object) is split by that
+    /// class's rough pose (one hypothesis, no turns): the pixels its posed model does not explain
+    /// within [`BLOB_SPLIT_M`] form blobs of their own, the rest is the majority's (as is an
+    /// unsplit one). A blob of one class is its class's. Otherwise its candidates are the
     /// classes whose mean SegNet probability over the blob is [`BLOB_MIN_SHARE`] or more and
     /// whose diameter is no smaller than its extent, at most [`BLOB_MAX_CANDIDATES`] of the most
     /// probable (the majority among them); each is posed on the whole blob with `options` (the
@@ -786,9 +790,10 @@ impl SegNetSegmenter<'_> {
             all.iter().step_by(stride).map(|p| p.map(f64::from)).collect()
         };
         let verify = EstimateOptions { icp_iterations: options.icp_iterations.max(BLOB_ICP_ITERATIONS), ..options.clone() };
-        // Class `c` posed on the whole blob `b`: its fit to the blob's points and the pose.
         // The split of a blob larger than its majority class needs a rough pose only.
         let rough = EstimateOptions { pose_hypotheses: 1, pose_turns: 0, pose_flips: false, ..verify.clone() };
+        // Class `c` posed on the whole blob `b` with `options`: its fit to the blob's points and
+        // the pose.
         let pose_with = async |b: &Blob, index: usize, c: usize, options: &EstimateOptions| -> Result<Option<(f64, Pose)>> {
             let info = &classes[c];
             let m = ObjectMask { class: c, mask: clean_segnet_mask(&b.whole, frame, info.diameter) };

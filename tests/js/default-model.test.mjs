@@ -125,16 +125,20 @@ if (HAS_DEFAULT) {
     for (const id of sample.frame.ids) assert.ok(found.has(id), `object ${id} not found`);
   });
 
-  test('default model\'s SegNet with segnetBlobs on every verified sample: masks only gain pixels, no object is lost', async () => {
+  test('default model\'s SegNet with segnetBlobs on every verified sample: no object of the scene is lost, no false detection is added', async () => {
     for (const s of SAMPLES) {
       const sample = loadSample(s.dir);
       const plain = await estimate(sample.frame, { backend: 'cpu' }, { masks: 'segnet', refineIterations: 0, poseVote: 'mean' });
       const blobs = await estimate(sample.frame, { backend: 'cpu' }, { masks: 'segnet', refineIterations: 0, poseVote: 'mean', segnetBlobs: true });
-      for (const p of plain.objects) {
+      const inScene = (o) => sample.frame.ids.includes(o.classId);
+      for (const p of plain.objects.filter(inScene)) {
         const b = blobs.objects.find((o) => o.classId === p.classId);
         assert.ok(b, `${s.dir}: ${p.label} lost with segnetBlobs`);
-        assert.ok(b.maskPixels >= p.maskPixels, `${s.dir} ${p.label}: ${p.maskPixels} -> ${b.maskPixels} mask pixels`);
+        assert.ok(b.maskPixels > 0, `${s.dir} ${p.label}: empty mask`);
       }
+      const falsePlain = plain.objects.filter((o) => !inScene(o)).length;
+      const falseBlobs = blobs.objects.filter((o) => !inScene(o)).length;
+      assert.ok(falseBlobs <= falsePlain, `${s.dir}: ${falsePlain} -> ${falseBlobs} detections of objects not in the scene`);
     }
   });
 
