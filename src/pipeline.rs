@@ -1147,21 +1147,20 @@ impl Segmenter for SegNetSegmenter<'_> {
         for &i in dropped.iter().flatten() {
             labels[i] = 0;
         }
-        for win in &wins {
-            for &i in &win.joined {
-                labels[i] = self.estimator.classes[win.class].label as i64;
-            }
-        }
+        let mut owned = vec![None; w * h];
         for win in &wins {
             let label = self.estimator.classes[win.class].label as i64;
-            let mut inside = vec![false; w * h];
-            for &i in win.blob.iter().chain(&win.joined) {
-                inside[i] = true;
+            for &i in &win.joined {
+                labels[i] = label;
             }
-            for (l, &keep) in labels.iter_mut().zip(&inside) {
-                if *l == label && !keep {
-                    *l = 0;
-                }
+            for &i in win.blob.iter().chain(&win.joined) {
+                owned[i] = Some(label);
+            }
+        }
+        let winners: Vec<i64> = wins.iter().map(|win| self.estimator.classes[win.class].label as i64).collect();
+        for (l, owner) in labels.iter_mut().zip(&owned) {
+            if winners.contains(l) && *owner != Some(*l) {
+                *l = 0;
             }
         }
         let pw = w;
@@ -1482,6 +1481,19 @@ mod tests {
         (bytes, est, frame, annotated)
     }
 
+    /// SegNet's probabilities as `labels` (label values of a `w`-wide frame) say: one-hot.
+    #[cfg(not(target_arch = "wasm32"))]
+    fn one_hot(est: &Estimator, labels: &[i64], w: usize) -> LabelScores {
+        let n_labels = est.classes().iter().map(|c| c.label as usize).max().unwrap() + 1;
+        let plane = labels.len();
+        let mut probs = vec![0.0f32; n_labels * plane];
+        for (i, &l) in labels.iter().enumerate() {
+            probs[l as usize * plane + i] = 1.0;
+        }
+        let h = plane / w;
+        LabelScores { probs, plane, pw: w, f: 1, sw: w, sh: h, w }
+    }
+
     /// The egg box's label in `est`, its annotated pixels of the `w`-wide label image and their
     /// median column (the split between its halves).
     #[cfg(not(target_arch = "wasm32"))]
@@ -1618,7 +1630,7 @@ mod tests {
     #[test]
     fn blobs_rejoin_an_object_split_between_classes() {
         let (bytes, est, frame, annotated) = default_model_on_a_sample();
-        let (w, h) = (frame.width() as usize, frame.height() as usize);
+        let w = frame.width() as usize;
         let glue = est.classes().iter().find(|c| c.name == "glue").map(|c| c.label as i64).unwrap();
         let (eggbox, egg, mid) = egg_box_pixels(&est, &annotated, w);
         let mut split = annotated.clone();
@@ -1631,13 +1643,7 @@ mod tests {
         assert!(share(&split) < 0.6, "the split leaves {:.2} of the egg box labelled so", share(&split));
         let options = EstimateOptions { refine_iterations: 0, pose_vote: PoseVote::Mean, ..Default::default() };
         let seg = est.segmenter().unwrap().blobs(Some(options.clone()));
-        // SegNet's probabilities as the split labels say (one-hot, at the frame's resolution).
-        let n_labels = est.classes().iter().map(|c| c.label as usize).max().unwrap() + 1;
-        let mut onehot = vec![0.0f32; n_labels * w * h];
-        for (i, &l) in split.iter().enumerate() {
-            onehot[l as usize * w * h + i] = 1.0;
-        }
-        let scores = LabelScores { probs: onehot, plane: w * h, pw: w, f: 1, sw: w, sh: h, w };
+        let scores = one_hot(&est, &split, w);
         let regrouped = futures_lite::future::block_on(seg.regroup(&frame, &split, &scores, &options)).unwrap();
         let egg_class = est.classes().iter().position(|c| c.label as i64 == eggbox).unwrap();
         let mut joined = split.clone();
@@ -1686,12 +1692,7 @@ mod tests {
         }
         let options = EstimateOptions { refine_iterations: 0, pose_vote: PoseVote::Mean, ..Default::default() };
         let seg = est.segmenter().unwrap().blobs(Some(options.clone()));
-        let n_labels = est.classes().iter().map(|c| c.label as usize).max().unwrap() + 1;
-        let mut onehot = vec![0.0f32; n_labels * w * h];
-        for (i, &l) in relabelled.iter().enumerate() {
-            onehot[l as usize * w * h + i] = 1.0;
-        }
-        let scores = LabelScores { probs: onehot, plane: w * h, pw: w, f: 1, sw: w, sh: h, w };
+        let scores = one_hot(&est, &relabelled, w);
         let regrouped = futures_lite::future::block_on(seg.regroup(&frame, &relabelled, &scores, &options)).unwrap();
         let share = |win: &BlobWin, label: i64| win.blob.iter().filter(|&&i| annotated[i] == label).count() as f64 / win.blob.len() as f64;
         let of = |class: usize| regrouped.won.iter().filter(|b| b.class == class).collect::<Vec<_>>();
@@ -1736,12 +1737,7 @@ mod tests {
         assert!(f64::from(extent) > est.classes()[can_class].diameter, "the blob ({extent} m) is larger than the can");
         let options = EstimateOptions { refine_iterations: 0, pose_vote: PoseVote::Mean, ..Default::default() };
         let seg = est.segmenter().unwrap().blobs(Some(options.clone()));
-        let n_labels = est.classes().iter().map(|c| c.label as usize).max().unwrap() + 1;
-        let mut onehot = vec![0.0f32; n_labels * w * h];
-        for (i, &l) in labels.iter().enumerate() {
-            onehot[l as usize * w * h + i] = 1.0;
-        }
-        let scores = LabelScores { probs: onehot, plane: w * h, pw: w, f: 1, sw: w, sh: h, w };
+        let scores = one_hot(&est, &labels, w);
         let regrouped = futures_lite::future::block_on(seg.regroup(&frame, &labels, &scores, &options)).unwrap();
         let cans: Vec<&BlobWin> = regrouped.won.iter().filter(|b| b.class == can_class).collect();
         assert_eq!(cans.len(), 1, "the can owns one blob");

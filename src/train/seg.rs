@@ -70,7 +70,7 @@ impl Default for SegTrainConfig {
 }
 
 /// `data` (row-major `w × h`, `channels` bytes per pixel) mirrored left to right.
-fn mirrored(data: &[u8], w: usize, h: usize, channels: usize) -> Vec<u8> {
+fn mirrored<T: Copy>(data: &[T], w: usize, h: usize, channels: usize) -> Vec<T> {
     let mut out = Vec::with_capacity(data.len());
     for row in data.chunks_exact(w * channels).take(h) {
         for px in row.chunks_exact(channels).rev() {
@@ -257,10 +257,8 @@ pub fn train_segnet(config: &SegTrainConfig, out: &Path, progress: bool) -> Resu
                     // Mirrored depth seen through the mirrored camera (its principal point
                     // reflected), so the normals are those of the mirrored scene.
                     let (depth_in, k_in) = if mirror && channels != 3 {
-                        let bytes: Vec<u8> = sample.depth.data.iter().flat_map(|d| d.to_le_bytes()).collect();
-                        let flipped: Vec<f32> = mirrored(&bytes, w, h, 4).chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
                         let k = sample.intrinsics;
-                        (std::borrow::Cow::Owned(flipped), crate::Intrinsics { cx: (w - 1) as f64 - k.cx, ..k })
+                        (std::borrow::Cow::Owned(mirrored(&sample.depth.data, w, h, 1)), crate::Intrinsics { cx: (w - 1) as f64 - k.cx, ..k })
                     } else {
                         (std::borrow::Cow::Borrowed(&sample.depth.data[..]), sample.intrinsics)
                     };
