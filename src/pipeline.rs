@@ -686,9 +686,10 @@ impl SegNetSegmenter<'_> {
     /// whose diameter is no smaller than its extent, at most [`BLOB_MAX_CANDIDATES`] of the most
     /// probable (the majority among them); each is posed on the whole blob with `options` (the
     /// ICP at least [`BLOB_ICP_ITERATIONS`] iterations) and the one whose posed model best
-    /// explains the blob's points wins: the share within [`BLOB_FIT_M`] of the model's surface,
-    /// less the share of model points in front of the observed surface by more than that (as
-    /// [`depth_fit`], at one distance for every class, so that larger models are not favoured).
+    /// explains the blob's points, with its mean probability weighed in ([`BLOB_PROB_WEIGHT`]),
+    /// wins. The fit: the share within [`BLOB_FIT_M`] of the model's surface, less the share of
+    /// model points in front of the observed surface by more than that (as [`depth_fit`], at one
+    /// distance for every class, so that larger models are not favoured).
     /// The winner takes the other classes' pixels of the blob that its posed model explains (at
     /// least [`BLOB_EXPLAINED`] of each class's points there): the fragments of one object that
     /// SegNet split between look-alike classes join, another object that touches it does not.
@@ -696,10 +697,17 @@ impl SegNetSegmenter<'_> {
     /// A class is one object, so of the blobs a class wins, the one where its posed model
     /// explains most pixels stays its own. Each other one (largest first, from
     /// [`BLOB_ORPHAN_MIN_PIXELS`] up) goes, whole, to the best-fitting of the most probable
-    /// classes that own no blob when its fit reaches [`BLOB_ORPHAN_FIT`] (SegNet gave an object
-    /// the label of a look-alike that is also in the frame), else to the background (a duplicate
-    /// detection). A class keeps no label outside its blob. Needs the bundle's meshes. Ignored
-    /// with [`Self::raw`]. Not part of MaskedFusion.
+    /// classes that own no blob (with a mean probability of at least [`BLOB_ORPHAN_MIN_SHARE`])
+    /// when its fit reaches [`BLOB_ORPHAN_FIT`] (SegNet gave an object the label of a look-alike
+    /// that is also in the frame), else to the background (a duplicate detection). A class keeps
+    /// no label outside its blob.
+    ///
+    /// Last, the objects SegNet labelled background: the depth-connected blobs of unlabelled
+    /// pixels off the support plane (from [`UNLABELLED_MIN_PIXELS`] up, largest first) are posed
+    /// as the most probable classes that still own no blob and go to the best-fitting one when its
+    /// fit reaches [`UNLABELLED_FIT`]; a smaller one that such a class's posed model explains
+    /// ([`BLOB_EXPLAINED`]) joins it. Needs the bundle's meshes. Ignored with [`Self::raw`]. Not
+    /// part of MaskedFusion.
     pub fn blobs(mut self, options: Option<EstimateOptions>) -> Self {
         self.blobs = options;
         self
@@ -774,15 +782,9 @@ impl SegNetSegmenter<'_> {
         // Labels spilled onto the table (within BLOB_PLANE_M of the support plane, or beyond
         // it) belong to no blob: through them objects would join.
         let plane = preprocess::grow::support_plane(depth, w, k, GROW_PLANE_SEED);
-        let foreground: Vec<bool> = (0..w * h)
-            .map(|i| {
-                owner[i].is_some()
-                    && plane.as_ref().is_none_or(|plane| {
-                        preprocess::cloud::pixel_point(depth, w, k, i)
-                            .is_none_or(|p| plane.distance(p) * plane.offset.signum() > BLOB_PLANE_M)
-                    })
-            })
-            .collect();
+        let off_plane = |p: [f32; 3]| plane.as_ref().is_none_or(|plane| plane.distance(p) * plane.offset.signum() > BLOB_PLANE_M);
+        let foreground: Vec<bool> =
+            (0..w * h).map(|i| owner[i].is_some() && preprocess::cloud::pixel_point(depth, w, k, i).is_none_or(off_plane)).collect();
         // A blob's (or a piece's) 3-D points, at most ICP_MAX_POINTS of them.
         let points = |pixels: Vec<usize>| -> Vec<[f64; 3]> {
             let (_, all) = preprocess::cloud::frame_points(depth, w, k, pixels);
@@ -897,16 +899,18 @@ impl SegNetSegmenter<'_> {
                 wins.push(Some((top, None)));
                 continue;
             }
-            let mut best: Option<(f64, usize, Pose)> = None;
+            // (score, fit, class, pose): the fit plus the class's weighted mean probability.
+            let mut best: Option<(f64, f64, usize, Pose)> = None;
             for &c in &candidates {
                 if let Some((fit, pose)) = pose_on(blob, b, c).await? {
+                    let score = fit + BLOB_PROB_WEIGHT * blob.mean[c];
                     // Strictly better: on a tie the more probable class stays.
-                    if best.as_ref().is_none_or(|(f, _, _)| fit > *f) {
-                        best = Some((fit, c, pose));
+                    if best.as_ref().is_none_or(|(s, ..)| score > *s) {
+                        best = Some((score, fit, c, pose));
                     }
                 }
             }
-            wins.push(best.map(|(fit, c, pose)| (c, Some((fit, pose)))));
+            wins.push(best.map(|(_, fit, c, pose)| (c, Some((fit, pose)))));
         }
         // A class is one object: of the blobs it won, the best-fitting one stays its own; the
         // others go to a class that won none, the best-fitting of the most probable ones,
@@ -942,7 +946,9 @@ impl SegNetSegmenter<'_> {
             let taken: Vec<bool> = (0..classes.len()).map(|c| wins.iter().any(|x| x.as_ref().is_some_and(|(y, _)| *y == c))).collect();
             let extent = blob.extent.unwrap_or(f64::INFINITY);
             let big = blob.pixels.len() >= BLOB_ORPHAN_MIN_PIXELS;
-            let mut candidates: Vec<usize> = (0..classes.len()).filter(|&c| big && !taken[c] && extent <= classes[c].diameter).collect();
+            let mut candidates: Vec<usize> = (0..classes.len())
+                .filter(|&c| big && !taken[c] && extent <= classes[c].diameter && blob.mean[c] >= BLOB_ORPHAN_MIN_SHARE)
+                .collect();
             candidates.sort_by(|&a, &c| blob.mean[c].total_cmp(&blob.mean[a]));
             candidates.truncate(BLOB_MAX_CANDIDATES);
             let mut best: Option<(f64, usize, Pose)> = None;
@@ -959,9 +965,60 @@ impl SegNetSegmenter<'_> {
                 None => dropped.push(blob.pixels.clone()),
             }
         }
+        // Objects that SegNet labelled background: blobs of unlabelled pixels off the support
+        // plane, largest first, each posed as the likeliest classes that own no blob; the
+        // best-fitting takes it when its fit reaches UNLABELLED_FIT. A smaller one that a
+        // taker's posed model explains (an object cut into pieces by its depth edges) joins it.
+        let labelled = blobs.len();
+        let free: Vec<bool> = (0..w * h)
+            .map(|i| owner[i].is_none() && preprocess::cloud::pixel_point(depth, w, k, i).is_some_and(off_plane))
+            .collect();
+        let mut found = preprocess::depth_blobs(&free, depth, w, h);
+        found.retain(|pixels| pixels.len() >= UNLABELLED_MIN_PIXELS);
+        found.sort_by_key(|pixels| std::cmp::Reverse(pixels.len()));
+        'found: for pixels in found {
+            let taken: Vec<bool> = (0..classes.len()).map(|c| wins.iter().any(|x| x.as_ref().is_some_and(|(y, _)| *y == c))).collect();
+            if taken.iter().all(|&t| t) {
+                break;
+            }
+            let piece = points(pixels.clone());
+            for u in labelled..blobs.len() {
+                if let Some((c, Some((_, pose)))) = &wins[u]
+                    && !piece.is_empty()
+                    && icp::inlier_fraction(trees[*c], &piece, pose, BLOB_FIT_M) >= BLOB_EXPLAINED
+                {
+                    blobs[u].pixels.extend(pixels);
+                    continue 'found;
+                }
+            }
+            let blob = make_blob(pixels)?;
+            let Some(extent) = blob.extent else { continue };
+            let mut candidates: Vec<usize> = (0..classes.len()).filter(|&c| !taken[c] && extent <= classes[c].diameter).collect();
+            candidates.sort_by(|&a, &c| blob.mean[c].total_cmp(&blob.mean[a]));
+            candidates.truncate(BLOB_MAX_CANDIDATES);
+            let index = blobs.len();
+            let mut best: Option<(f64, usize, Pose)> = None;
+            for &c in &candidates {
+                if let Some((fit, pose)) = pose_on(&blob, index, c).await?
+                    && fit >= UNLABELLED_FIT
+                    && best.as_ref().is_none_or(|(f, _, _)| fit > *f)
+                {
+                    best = Some((fit, c, pose));
+                }
+            }
+            if let Some((fit, c, pose)) = best {
+                blobs.push(blob);
+                wins.push(Some((c, Some((fit, pose)))));
+            }
+        }
         let mut won = Vec::new();
-        for (blob, win) in blobs.iter().zip(wins) {
+        for (b, (blob, win)) in blobs.iter().zip(wins).enumerate() {
             let Some((chosen, posed)) = win else { continue };
+            if b >= labelled {
+                // All of an unlabelled blob's pixels join its class.
+                won.push(BlobWin { class: chosen, blob: blob.pixels.clone(), joined: blob.pixels.clone() });
+                continue;
+            }
             // The other classes' pieces of the blob that the winner's posed model explains (all
             // of them for a blob no label of the winner's was in).
             let mut joined = Vec::new();
@@ -1044,6 +1101,18 @@ pub const BLOB_SPLIT_M: f64 = 0.01;
 pub const BLOB_PLANE_M: f32 = 0.01;
 /// Smaller blobs of a class that owns a better one go to no class.
 pub const BLOB_ORPHAN_MIN_PIXELS: usize = 300;
+/// The least mean SegNet probability over a blob with which a class that won no blob is posed on
+/// a blob of a class that owns a better-fitting one.
+pub const BLOB_ORPHAN_MIN_SHARE: f64 = 0.05;
+/// How much a class's mean SegNet probability over a blob adds to its fit when the classes posed
+/// on the blob are compared (the fit alone favours a look-alike whose model covers a partial
+/// view: the egg box on a glue bottle's label).
+pub const BLOB_PROB_WEIGHT: f64 = 1.0;
+/// The least fit (see [`BLOB_FIT_M`]) with which a class that owns no blob takes a blob of
+/// unlabelled pixels off the support plane.
+pub const UNLABELLED_FIT: f64 = 0.8;
+/// Smaller blobs of unlabelled pixels are not posed.
+pub const UNLABELLED_MIN_PIXELS: usize = 300;
 
 /// SegNet's probability of each label at its own resolution, read at frame pixels as the labels
 /// are upsampled (nearest; pixels past the last full block use the last one).
@@ -1665,9 +1734,11 @@ mod tests {
     }
 
     /// The blob regrouping with a whole object labelled as another object of the frame (the egg
-    /// box labelled can, as SegNet does with look-alike pale objects): the can keeps its own
-    /// blob, the egg box's blob goes to the egg box, the one class that won none, and a patch
-    /// of table also labelled can goes to no class (it lies on the support plane).
+    /// box labelled can, as SegNet does with look-alike pale objects, giving the egg box a fifth
+    /// of its probability there): the can keeps its own blob, the egg box's blob goes to the egg
+    /// box, the one class that won none, and a patch of table also labelled can goes to no class
+    /// (it lies on the support plane). Where SegNet gives the egg box no probability at all, its
+    /// blob goes to no class.
     #[cfg(not(target_arch = "wasm32"))]
     #[test]
     fn blobs_give_a_class_one_blob_and_its_other_blobs_to_the_missing_classes() {
@@ -1692,9 +1763,15 @@ mod tests {
         }
         let options = EstimateOptions { refine_iterations: 0, pose_vote: PoseVote::Mean, ..Default::default() };
         let seg = est.segmenter().unwrap().blobs(Some(options.clone()));
-        let scores = one_hot(&est, &relabelled, w);
+        let certain = one_hot(&est, &relabelled, w);
+        let mut scores = one_hot(&est, &relabelled, w);
+        for &i in &egg {
+            scores.probs[can as usize * scores.plane + i] = 0.8;
+            scores.probs[eggbox as usize * scores.plane + i] = 0.2;
+        }
         let regrouped = futures_lite::future::block_on(seg.regroup(&frame, &relabelled, &scores, &options)).unwrap();
         let share = |win: &BlobWin, label: i64| win.blob.iter().filter(|&&i| annotated[i] == label).count() as f64 / win.blob.len() as f64;
+        let of_in = |r: &Regrouped, class: usize| r.won.iter().filter(|b| b.class == class).count();
         let of = |class: usize| regrouped.won.iter().filter(|b| b.class == class).collect::<Vec<_>>();
         let cans = of(class_of("can"));
         assert_eq!(cans.len(), 1, "the can owns one blob");
@@ -1703,6 +1780,46 @@ mod tests {
         assert_eq!(eggs.len(), 1, "the egg box gets a blob");
         assert!(share(eggs[0], eggbox) > 0.95 && eggs[0].joined.len() * 10 >= egg.len() * 9, "the egg box's blob is the egg box, all of it");
         assert!(regrouped.won.iter().all(|b| !b.blob.iter().any(|i| patch.contains(i))), "no class owns the table patch");
+        // With no probability for the egg box (below BLOB_ORPHAN_MIN_SHARE) its blob goes to no class.
+        let regrouped = futures_lite::future::block_on(seg.regroup(&frame, &relabelled, &certain, &options)).unwrap();
+        assert_eq!(of_in(&regrouped, class_of("eggbox")), 0, "no egg box without its probability");
+        assert!(regrouped.dropped.iter().any(|d| d.iter().filter(|i| egg.contains(i)).count() * 10 >= egg.len() * 9), "the egg box's blob is dropped");
+    }
+
+    /// The blob regrouping with a whole object labelled background (the egg box, as a small
+    /// SegNet does with a pale object in unusual light, leaving it a twentieth of its
+    /// probability): its unlabelled pixels off the table form a blob that the egg box, a class
+    /// that owns no blob, takes whole; every labelled object keeps its own blob.
+    #[cfg(not(target_arch = "wasm32"))]
+    #[test]
+    fn blobs_give_an_object_labelled_background_to_a_class_that_has_none() {
+        let (_, est, frame, annotated) = default_model_on_a_sample();
+        let w = frame.width() as usize;
+        let (eggbox, egg, _) = egg_box_pixels(&est, &annotated, w);
+        let egg_class = est.classes().iter().position(|c| c.label as i64 == eggbox).unwrap();
+        let unlabelled: Vec<i64> = annotated.iter().map(|&l| if l == eggbox { 0 } else { l }).collect();
+        let mut scores = one_hot(&est, &unlabelled, w);
+        for &i in &egg {
+            scores.probs[i] = 0.95;
+            scores.probs[eggbox as usize * scores.plane + i] = 0.05;
+        }
+        let options = EstimateOptions { refine_iterations: 0, pose_vote: PoseVote::Mean, ..Default::default() };
+        let seg = est.segmenter().unwrap().blobs(Some(options.clone()));
+        let regrouped = futures_lite::future::block_on(seg.regroup(&frame, &unlabelled, &scores, &options)).unwrap();
+        let eggs: Vec<&BlobWin> = regrouped.won.iter().filter(|b| b.class == egg_class).collect();
+        assert_eq!(eggs.len(), 1, "the egg box gets a blob");
+        let own = eggs[0].joined.iter().filter(|&&i| annotated[i] == eggbox).count();
+        assert!(own as f64 >= 0.95 * eggs[0].joined.len() as f64, "{own} of its {} pixels are the egg box's", eggs[0].joined.len());
+        assert!(own * 10 >= egg.len() * 8, "it takes {own} of the egg box's {} pixels", egg.len());
+        for class in (0..est.classes().len()).filter(|&c| c != egg_class) {
+            let label = est.classes()[class].label as i64;
+            let pixels = annotated.iter().filter(|&&l| l == label).count();
+            let wins: Vec<&BlobWin> = regrouped.won.iter().filter(|b| b.class == class).collect();
+            if pixels > 300 {
+                assert_eq!(wins.len(), 1, "{} keeps its blob", est.classes()[class].name);
+                assert!(wins[0].blob.iter().all(|&i| annotated[i] == label), "{} owns only its own pixels", est.classes()[class].name);
+            }
+        }
     }
 
     /// The blob regrouping with the can's label spilled onto the table around it (SegNet's
