@@ -277,9 +277,13 @@ export interface EstimateOptions {
    * whose model best fits the blob's depth takes the blob's pixels that its model explains (the
    * pieces of one object that a small SegNet split between look-alike classes become one mask
    * again); a blob larger than its main class's object is split by that class's posed model.
-   * Each class then keeps one blob, the one its posed model explains best; its other blobs go
-   * to a class that has none and fits them (an object labelled as a look-alike that is also in
-   * the frame), else to none (a duplicate detection). Needs the model's meshes
+   * The classes posed on a blob are compared by their fit plus SegNet's mean probability of
+   * them there. Each class then keeps one blob, the one its posed model explains best; its other
+   * blobs go to a class that has none, that SegNet gives some probability there and that fits
+   * them (an object labelled as a look-alike that is also in the frame), else to none (a
+   * duplicate detection). Last, blobs of unlabelled pixels off the table (an object SegNet
+   * called background) go to a class that still has none when its posed model fits them well
+   * (fit 0.8 or more); a smaller piece that model explains joins it. Needs the model's meshes
    * (`INVALID_ARGUMENT` otherwise; the default model has them); one PoseNet pass and ICP more
    * per candidate. Default false; no effect when you supply `masks`.
    */

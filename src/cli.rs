@@ -1014,8 +1014,9 @@ struct PoseArgs {
     /// SegNet masks: labelled pixels off the table, grouped into depth-connected blobs, each
     /// blob owned by one class (the qualifying class whose posed model best fits its depth; a
     /// blob larger than its class split by that class's posed model) and each class owning
-    /// one blob (its other blobs go to a class that has none and fits, or to none). Not part
-    /// of MaskedFusion.
+    /// one blob (its other blobs go to a class that has none and fits, or to none); blobs of
+    /// unlabelled pixels off the table go to a class that has none when it fits them well. Not
+    /// part of MaskedFusion.
     #[arg(long)]
     segnet_blobs: bool,
     /// SegNet masks: each mask also gains the unlabelled pixels that continue its surface in
