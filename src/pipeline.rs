@@ -807,6 +807,23 @@ impl SegNetSegmenter<'_> {
             }
         };
         let pose_on = async |b: &Blob, index: usize, c: usize| pose_with(b, index, c, &verify).await;
+        // Of the `candidates` posed on blob `b`, the best-fitting one whose fit reaches `least`.
+        let best_of = async |b: &Blob, index: usize, candidates: &[usize], least: f64| -> Result<Option<(f64, usize, Pose)>> {
+            let mut best: Option<(f64, usize, Pose)> = None;
+            for &c in candidates {
+                if let Some((fit, pose)) = pose_on(b, index, c).await?
+                    && fit >= least
+                    && best.as_ref().is_none_or(|(f, _, _)| fit > *f)
+                {
+                    best = Some((fit, c, pose));
+                }
+            }
+            Ok(best)
+        };
+        // Which classes own a blob.
+        let owners = |wins: &[Option<(usize, Option<(f64, Pose)>)>]| -> Vec<bool> {
+            (0..classes.len()).map(|c| wins.iter().any(|x| x.as_ref().is_some_and(|(y, _)| *y == c))).collect()
+        };
         let make_blob = |pixels: Vec<usize>| -> Result<Blob> {
             let mut counts = vec![0usize; classes.len()];
             for &i in &pixels {
@@ -943,7 +960,7 @@ impl SegNetSegmenter<'_> {
         let mut dropped = Vec::new();
         for b in orphans {
             let blob = &blobs[b];
-            let taken: Vec<bool> = (0..classes.len()).map(|c| wins.iter().any(|x| x.as_ref().is_some_and(|(y, _)| *y == c))).collect();
+            let taken = owners(&wins);
             let extent = blob.extent.unwrap_or(f64::INFINITY);
             let big = blob.pixels.len() >= BLOB_ORPHAN_MIN_PIXELS;
             let mut candidates: Vec<usize> = (0..classes.len())
@@ -951,16 +968,7 @@ impl SegNetSegmenter<'_> {
                 .collect();
             candidates.sort_by(|&a, &c| blob.mean[c].total_cmp(&blob.mean[a]));
             candidates.truncate(BLOB_MAX_CANDIDATES);
-            let mut best: Option<(f64, usize, Pose)> = None;
-            for &c in &candidates {
-                if let Some((fit, pose)) = pose_on(blob, b, c).await?
-                    && fit >= BLOB_ORPHAN_FIT
-                    && best.as_ref().is_none_or(|(f, _, _)| fit > *f)
-                {
-                    best = Some((fit, c, pose));
-                }
-            }
-            match best {
+            match best_of(blob, b, &candidates, BLOB_ORPHAN_FIT).await? {
                 Some((fit, c, pose)) => wins[b] = Some((c, Some((fit, pose)))),
                 None => dropped.push(blob.pixels.clone()),
             }
@@ -977,7 +985,7 @@ impl SegNetSegmenter<'_> {
         found.retain(|pixels| pixels.len() >= UNLABELLED_MIN_PIXELS);
         found.sort_by_key(|pixels| std::cmp::Reverse(pixels.len()));
         'found: for pixels in found {
-            let taken: Vec<bool> = (0..classes.len()).map(|c| wins.iter().any(|x| x.as_ref().is_some_and(|(y, _)| *y == c))).collect();
+            let taken = owners(&wins);
             if taken.iter().all(|&t| t) {
                 break;
             }
@@ -996,17 +1004,7 @@ impl SegNetSegmenter<'_> {
             let mut candidates: Vec<usize> = (0..classes.len()).filter(|&c| !taken[c] && extent <= classes[c].diameter).collect();
             candidates.sort_by(|&a, &c| blob.mean[c].total_cmp(&blob.mean[a]));
             candidates.truncate(BLOB_MAX_CANDIDATES);
-            let index = blobs.len();
-            let mut best: Option<(f64, usize, Pose)> = None;
-            for &c in &candidates {
-                if let Some((fit, pose)) = pose_on(&blob, index, c).await?
-                    && fit >= UNLABELLED_FIT
-                    && best.as_ref().is_none_or(|(f, _, _)| fit > *f)
-                {
-                    best = Some((fit, c, pose));
-                }
-            }
-            if let Some((fit, c, pose)) = best {
+            if let Some((fit, c, pose)) = best_of(&blob, blobs.len(), &candidates, UNLABELLED_FIT).await? {
                 blobs.push(blob);
                 wins.push(Some((c, Some((fit, pose)))));
             }
